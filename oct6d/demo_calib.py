@@ -7,7 +7,7 @@ physical world (true tool, true robot) with fresh noise.
 from __future__ import annotations
 
 from collections.abc import Callable
-from dataclasses import asdict, dataclass, field, fields, replace
+from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 from typing import TYPE_CHECKING
 
@@ -105,7 +105,8 @@ def designed_camera_views(robot: Robot, tool: Tool, H_cw_rw: ArrayLike, n: int, 
     return design.q
 
 
-def kinematics_table(world: World, ds: Dataset, cam: CameraCalibration, octc: OctCalibration, cfg: CalibDemoConfig, n_held_out: int = 12) -> dict:
+def kinematics_table(world: World, ds: Dataset, cam: CameraCalibration, octc: OctCalibration, cfg: CalibDemoConfig,
+                     n_held_out: int = 12) -> KinematicsComparison:
     """Identify the arm from run 0 (calib.kinematics) and compare the OCT position relative to the board at
     held-out poses (not in the fit): nominal arm with the hand-eye H_og vs the identified arm (m RMS)."""
     import robots
@@ -130,10 +131,9 @@ def kinematics_table(world: World, ds: Dataset, cam: CameraCalibration, octc: Oc
         err_before.append(np.linalg.norm(before[:3, 3] - truth))
         err_after.append(np.linalg.norm(after[:3, 3] - truth))
     o = arm.observability
-    return {"held_out_before_m": float(np.sqrt(np.mean(np.square(err_before)))),
-            "held_out_after_m": float(np.sqrt(np.mean(np.square(err_after)))), "n_held_out": len(Q),
-            "identified": int(o.identified.sum()), "identifiable": int(o.structural.sum()),
-            "condition_number": o.condition}
+    return KinematicsComparison(float(np.sqrt(np.mean(np.square(err_before)))),
+                                float(np.sqrt(np.mean(np.square(err_after)))), len(Q), int(o.identified.sum()),
+                                int(o.structural.sum()), float(o.condition))
 
 
 @dataclass(frozen=True)
@@ -146,35 +146,134 @@ class CalibrationFiles:
 
 
 @dataclass(frozen=True)
+class TransformError:
+    """An estimated transform against the truth: translation (m) and rotation (degrees)."""
+
+    translation_m: float
+    rotation_deg: float
+
+    @classmethod
+    def of(cls, H_est: ArrayLike, H_true: ArrayLike) -> TransformError:
+        from robots.transforms import pose_error
+
+        t, a = pose_error(np.asarray(H_true, float), np.asarray(H_est, float))
+        return cls(float(t), float(np.rad2deg(a)))
+
+
+@dataclass(frozen=True)
+class HandEyeErrors:
+    """The errors of H_cg and H_og against the truth."""
+
+    H_cg: TransformError
+    H_og: TransformError
+
+
+@dataclass(frozen=True)
+class Repeatability:
+    """One transform over the runs (calib.accuracy.repeatability): n runs, mean and sd of x, y, z (m) and of
+    roll, pitch, yaw (rad), and the rotation's sd about its mean (rad)."""
+
+    n: int
+    mean_xyz_m: np.ndarray
+    sd_xyz_m: np.ndarray
+    mean_rpy_rad: np.ndarray
+    sd_rpy_rad: np.ndarray
+    rot_sd_rad: float
+
+
+@dataclass(frozen=True)
+class HandEyeRepeatability:
+    """Repeatability of H_cg and H_og over the runs."""
+
+    H_cg: Repeatability
+    H_og: Repeatability
+
+
+@dataclass(frozen=True)
+class CrossModal:
+    """The cross-modal error (paper eq. 1): mean and sd (m) over ``pairs`` camera/OCT pose pairs."""
+
+    mean_m: float
+    sd_m: float
+    pairs: int
+
+
+@dataclass(frozen=True)
+class ErrorCurve:
+    """Cross-modal error (mean and sd over random subsets, m) against the number of OCT volumes in the solve."""
+
+    counts: list[int]
+    mean_m: np.ndarray
+    sd_m: np.ndarray
+
+
+@dataclass(frozen=True)
+class HeldOut:
+    """Held-out markers: their ids, distances from the calibration marker (m), mean and sd of the error (m),
+    and the largest mean error with its sd (m). Every field None when no volume was held out."""
+
+    marker: list[int] | None = None
+    distance_m: np.ndarray | None = None
+    mean_m: np.ndarray | None = None
+    sd_m: np.ndarray | None = None
+    max_mean_m: float | None = None
+    sd_at_max_m: float | None = None
+
+
+@dataclass(frozen=True)
+class FrameCounts:
+    """Frames of run 0: camera views used and rejected ([(entry index, reason)]), OCT volumes used, rejected
+    and held out."""
+
+    camera_used: int
+    camera_rejected: list
+    oct_used: int
+    oct_rejected: list
+    oct_held_out: int
+
+
+@dataclass(frozen=True)
+class KinematicsComparison:
+    """The arm identified from run 0: OCT position in the board frame at ``n_held_out`` held-out poses, nominal
+    arm with the hand-eye H_og vs the identified arm (m RMS); identified of identifiable placement parameters
+    and the condition number of the identification."""
+
+    held_out_before_m: float
+    held_out_after_m: float
+    n_held_out: int
+    identified: int
+    identifiable: int
+    condition_number: float
+
+
+@dataclass(frozen=True)
 class CalibrationStageResult:
-    """The calibration stage: run 0's H_cg and H_og (4x4, m) beside the simulated truth, their errors
-    ({"translation_m", "rotation_deg"} per transform, run 0 and every run), the repeatability over the runs,
-    run 0's accuracy (cross-modal error, error-vs-count curve and its plateau, held-out markers; m), the OpenCV
-    methods' residuals against the refinement's (m), the frames used and rejected, the files, and the arm's
-    identification from run 0 (held-out OCT positions in the board frame, nominal vs identified arm; m)."""
+    """The calibration stage: run 0's H_cg and H_og (4x4, m) beside the simulated truth, their errors (run 0 and
+    every run), the repeatability over the runs, run 0's accuracy (cross-modal error, error-vs-count curve and
+    its plateau, held-out markers; m), the OpenCV methods' residuals against the refinement's (m), the frames
+    used and rejected, the files, and the arm's identification from run 0."""
 
     H_cg: np.ndarray
     H_og: np.ndarray
     H_cg_true: np.ndarray
     H_og_true: np.ndarray
-    error: dict
-    error_per_run: list[dict]
-    repeatability: dict
-    cross_modal: dict
-    curve: dict | None
+    error: HandEyeErrors
+    error_per_run: list[HandEyeErrors]
+    repeatability: HandEyeRepeatability
+    cross_modal: CrossModal
+    curve: ErrorCurve | None
     plateau_volumes: int | None
-    held_out: dict
+    held_out: HeldOut
     best_opencv_method: str | None
     best_opencv_residual_m: float | None
     refined_residual_m: float | None
-    frames: dict
+    frames: FrameCounts
     files: CalibrationFiles
-    kinematics: dict | None = None
+    kinematics: KinematicsComparison | None = None
 
     def to_dict(self) -> dict:
         """The stage's section of the demo's summary.json."""
-        return {**{f.name: getattr(self, f.name) for f in fields(self) if f.name != "files"},
-                "files": asdict(self.files)}
+        return asdict(self)
 
 
 def calibration_stage(world: World, cfg: CalibDemoConfig, out: Path, log: Callable[[str], None] = print,
@@ -192,8 +291,8 @@ def calibration_stage(world: World, cfg: CalibDemoConfig, out: Path, log: Callab
     cal_json = write_calibration(out / "calibration.json", doc, merge=False)
     acc = _run_accuracy(cfg, board, ds, cam, octc, out, accuracy)
     k = kinematics_table(world, ds, cam, octc, cfg)
-    log(f"    arm identified from run 1: OCT at {k['n_held_out']} held-out poses, board frame, "
-        f"{1e3 * k['held_out_before_m']:.3f} mm RMS (nominal arm) -> {1e3 * k['held_out_after_m']:.3f} mm (identified)")
+    log(f"    arm identified from run 1: OCT at {k.n_held_out} held-out poses, board frame, "
+        f"{1e3 * k.held_out_before_m:.3f} mm RMS (nominal arm) -> {1e3 * k.held_out_after_m:.3f} mm (identified)")
     return replace(_calibration_summary(world, runs, acc, cal_json), kinematics=k)
 
 
@@ -260,23 +359,23 @@ def _run_accuracy(cfg: CalibDemoConfig, board, ds, cam, octc, out: Path, accurac
     return acc
 
 
-def _pose_errors(H_est, H_true) -> dict:
-    from robots.transforms import pose_error
-
-    t, a = pose_error(H_true, H_est)
-    return {"translation_m": t, "rotation_deg": float(np.rad2deg(a))}
-
-
-def _repeatability(runs: list) -> dict:
+def _repeatability(runs: list) -> HandEyeRepeatability:
     """Repeatability of H_cg and H_og over the runs."""
     from calib.accuracy import repeatability
 
-    rep = {}
-    for name, Hs in (("H_cg", [c.result.H for _, c, _ in runs]), ("H_og", [o.result.H for _, _, o in runs])):
+    def one(Hs) -> Repeatability:
         rp = repeatability(np.array(Hs))
-        rep[name] = {"n": rp.n, "mean_xyz_m": rp.mean_xyz, "sd_xyz_m": rp.sd_xyz, "mean_rpy_rad": rp.mean_rpy,
-                     "sd_rpy_rad": rp.sd_rpy, "rot_sd_rad": rp.rot_sd}
-    return rep
+        return Repeatability(int(rp.n), rp.mean_xyz, rp.sd_xyz, rp.mean_rpy, rp.sd_rpy, float(rp.rot_sd))
+
+    return HandEyeRepeatability(one([c.result.H for _, c, _ in runs]), one([o.result.H for _, _, o in runs]))
+
+
+def _held_out(held: HeldOutErrors | None) -> HeldOut:
+    if held is None:
+        return HeldOut()
+    k = int(np.argmax(held.mean))
+    return HeldOut([int(m) for m in held.marker], held.distance, held.mean, held.sd, float(held.mean[k]),
+                   float(held.sd[k]))
 
 
 def _calibration_summary(world, runs: list, acc: _RunAccuracy, cal_json) -> CalibrationStageResult:
@@ -285,24 +384,19 @@ def _calibration_summary(world, runs: list, acc: _RunAccuracy, cal_json) -> Cali
     H_cg, H_og = cam.result.H, octc.result.H
     res = octc.result
     best = min((m for m in res.method_errors if m != "refined"), key=lambda m: res.method_errors[m], default=None)
-    held, curve, cm = acc.held, acc.curve, acc.cross_modal
-    held_d = None
-    if held is not None:
-        k = int(np.argmax(held.mean))
-        held_d = {"marker": held.marker, "distance_m": held.distance, "mean_m": held.mean, "sd_m": held.sd,
-                  "max_mean_m": float(held.mean[k]), "sd_at_max_m": float(held.sd[k])}
+    curve, cm = acc.curve, acc.cross_modal
+
+    def errors(H_cg_est, H_og_est) -> HandEyeErrors:
+        return HandEyeErrors(TransformError.of(H_cg_est, world.tool.H_cg), TransformError.of(H_og_est, world.tool.H_og))
+
     return CalibrationStageResult(
-        H_cg, H_og, world.tool.H_cg, world.tool.H_og,
-        error={"H_cg": _pose_errors(H_cg, world.tool.H_cg), "H_og": _pose_errors(H_og, world.tool.H_og)},
-        error_per_run=[{"H_cg": _pose_errors(c.result.H, world.tool.H_cg),
-                        "H_og": _pose_errors(o.result.H, world.tool.H_og)} for _, c, o in runs],
+        H_cg, H_og, world.tool.H_cg, world.tool.H_og, error=errors(H_cg, H_og),
+        error_per_run=[errors(c.result.H, o.result.H) for _, c, o in runs],
         repeatability=_repeatability(runs),
-        cross_modal={"mean_m": cm.mean, "sd_m": cm.sd, "pairs": int(len(cm.errors))},
-        curve=None if curve is None else {"counts": curve.counts, "mean_m": curve.mean, "sd_m": curve.sd},
-        plateau_volumes=acc.plateau,
-        held_out=held_d or {"max_mean_m": None, "sd_at_max_m": None},
+        cross_modal=CrossModal(float(cm.mean), float(cm.sd), int(len(cm.errors))),
+        curve=None if curve is None else ErrorCurve([int(c) for c in curve.counts], curve.mean, curve.sd),
+        plateau_volumes=acc.plateau, held_out=_held_out(acc.held),
         best_opencv_method=best, best_opencv_residual_m=res.method_errors.get(best) if best else None,
         refined_residual_m=res.method_errors.get("refined"),
-        frames={"camera_used": len(cam.used), "camera_rejected": cam.rejected,
-                "oct_used": len(octc.used), "oct_rejected": octc.rejected, "oct_held_out": len(octc.held_out)},
+        frames=FrameCounts(len(cam.used), cam.rejected, len(octc.used), octc.rejected, len(octc.held_out)),
         files=CalibrationFiles(str(cal_json), [str(f) for f in acc.figures], [str(d.path) for d, _, _ in runs]))

@@ -142,6 +142,38 @@ def atomic_path(path: PathLike, suffix: str | None = None) -> Iterator[Path]:
         raise
 
 
+def _hidden(path: Path) -> str:
+    return path.name if path.name.startswith(".") else f".{path.name}"
+
+
+def _left_by_dead(path: Path, kind: str) -> list[Path]:
+    """``.NAME.<kind>-PID...`` entries beside ``path`` whose process PID is no longer alive, newest first."""
+    start = f"{_hidden(path)}.{kind}-"
+    found = []
+    with contextlib.suppress(OSError):
+        for p in path.parent.glob(f"{glob.escape(start)}*"):
+            pid = p.name[len(start):].split("-", 1)[0]
+            if pid.isdigit() and int(pid) != os.getpid() and not _alive(int(pid)):
+                found.append(p)
+    return sorted(found, key=lambda p: p.lstat().st_ctime, reverse=True)
+
+
+def _recover(path: Path) -> None:
+    """Undo or finish what a killed :func:`atomic_directory` left beside ``path``.
+
+    A folder it was replacing (``.NAME.old-PID``) is put back when ``path`` is missing (killed
+    between the two renames) and removed once the new ``path`` is in place; its staging folders
+    (``.NAME.tmp-PID-...``) are removed. Entries of live processes are left alone.
+    """
+    for old in _left_by_dead(path, "old"):
+        if not path.exists() and not path.is_symlink():
+            os.replace(old, path)
+        else:
+            shutil.rmtree(old, ignore_errors=True)
+    for staging in _left_by_dead(path, "tmp"):
+        shutil.rmtree(staging, ignore_errors=True)
+
+
 def _swap_in(staging: Path, path: Path, replace: bool) -> None:
     """Rename the finished ``staging`` folder to ``path``; an old ``path`` is removed only once the new one is there."""
     if not path.exists():
@@ -155,7 +187,7 @@ def _swap_in(staging: Path, path: Path, replace: bool) -> None:
     if not replace:
         raise bad_input(Oct6dInputError, "output folder", str(path), "it already holds files; choose a new folder "
                         "(or let the command replace it, e.g. --force)")
-    old = path.with_name(f".{path.name}.old-{os.getpid()}")
+    old = path.with_name(f"{_hidden(path)}.old-{os.getpid()}")
     os.replace(path, old)
     try:
         os.replace(staging, path)
@@ -180,17 +212,19 @@ def atomic_directory(path: PathLike, *, replace: bool = False) -> Iterator[Path]
     Yields
     ------
     Path
-        The temporary folder (``.<name>.tmp-<random>`` next to ``path``, permissions of an ordinary
-        folder). When the block ends without an exception it is renamed to ``path``; otherwise
-        it is removed and ``path`` is untouched.
+        The temporary folder (``.<name>.tmp-<pid>-<random>`` next to ``path``, permissions of an
+        ordinary folder). When the block ends without an exception it is renamed to ``path``;
+        otherwise it is removed and ``path`` is untouched. A run killed at any point (``kill -9``)
+        loses neither: between the two renames the old folder waits as ``.<name>.old-<pid>``, and
+        the next call puts it back (``path`` missing) or removes it (the new ``path`` in place).
     """
     path = Path(path)
+    _recover(path)
     if path.exists() and (not path.is_dir() or (any(path.iterdir()) and not replace)):
         _swap_in(path, path, replace)  # raises the refusal before anything is written
     try:
         path.parent.mkdir(parents=True, exist_ok=True)
-        hidden = path.name if path.name.startswith(".") else f".{path.name}"
-        staging = Path(tempfile.mkdtemp(prefix=f"{hidden}.tmp-", dir=path.parent))
+        staging = Path(tempfile.mkdtemp(prefix=f"{_hidden(path)}.tmp-{os.getpid()}-", dir=path.parent))
     except OSError as e:
         raise bad_input(Oct6dInputError, "output folder", str(path),
                         f"its parent folder cannot be written ({e.strerror or e}); choose a writable location") from None

@@ -1,10 +1,9 @@
 """Output folders: never the inputs' folder, --force replaces only oct6d's files, no leftovers, locks."""
 import errno
+import fcntl
 import json
 import os
 import shutil
-
-from oct6d.outputs import OutputFolder
 
 from .fault_helpers import copy_dataset, run_cli
 
@@ -101,8 +100,13 @@ def test_stale_temporaries_of_a_killed_fusion_are_removed(tiny, tmp_path):
 
 def test_two_runs_into_one_folder_at_once_the_second_is_refused(tiny, tmp_path):
     out = tmp_path / "st"
-    with OutputFolder(out, "--out", staged=False):  # a first run holds the folder
+    out.mkdir()
+    fd = os.open(out / ".oct6d.lock", os.O_RDWR | os.O_CREAT)
+    try:
+        fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)  # a first run holds the folder's lock
         code, _, err = _stitch(tiny, out)
+    finally:
+        os.close(fd)
     assert code == 2 and "another oct6d run" in err
     assert _stitch(tiny, out)[0] == 0  # free again once the first has finished
 
@@ -146,6 +150,8 @@ def test_a_refused_stitch_rerun_leaves_the_first_runs_files_as_they_were(tiny, t
 
 def test_what_a_killed_plan_left_in_its_folder_is_removed_by_the_next_run(tmp_path):
     """plan/check write into a staging folder inside the output folder: the next run removes a killed one's."""
+    from oct6d.outputs import OutputFolder
+
     out = tmp_path / "plan"
     with OutputFolder(out, "--out") as folder:
         (folder.staging / "plan.json").write_text("{}")

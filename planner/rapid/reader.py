@@ -314,7 +314,9 @@ def round_trip(plan: CoveragePlan, pgf_path: PathLike, robot: Robot | None = Non
     H_wobj_rw = _one(prog.wobjs, wobj_name, "wobjdata")
     H_og_read = H_TOOL0_FLANGE @ H_tcp_tool0
     tool_err_m, tool_err_rad = pose_error(np.asarray(plan.tool["H_og"], float), H_og_read)
-    errors, app_errors, resolved = _resolved_targets(plan, prog, robot, H_wobj_rw, H_og_read)
+    # robtargets are what the controller's own model solves: an identified arm's are compensated for it
+    controller = getattr(robot, "controller", robot)
+    errors, app_errors, resolved = _resolved_targets(plan, prog, controller, H_wobj_rw, H_og_read)
     visited = [_patch_id(m.target) for m in prog.moves if m.instr != "MOVEABSJ" and _patch_id(m.target) is not None]
     acquired = [pid for pid, _ in prog.acquisitions]
     order_ok = visited == list(plan.order) and acquired == list(plan.order) and _sequence_ok(plan, prog)

@@ -46,6 +46,29 @@ def plans(robot):
             "freeform": make_plan("freeform", 5, seed=2, robot=robot)}
 
 
+def test_identified_arm_exports_compensated_robtargets_that_round_trip(tmp_path):
+    from robots import pose_error
+    from robots.identified import KinematicCorrection
+
+    rng = np.random.default_rng(3)
+    delta = np.c_[rng.normal(0, 1e-4, (6, 3)), rng.normal(0, 2e-4, (6, 3))]
+    ident = load_robot("irb120", calibration=KinematicCorrection("irb120", delta, np.full((6, 6), np.nan),
+                                                                 np.ones((6, 6), bool)))
+    plan = make_plan("sphere", 3, seed=1, robot=ident)
+    files = write_rapid(plan, tmp_path, robot=ident)
+    prog = read_rapid(files.pgf)
+    H_og = np.asarray(plan.tool["H_og"], float)
+    W = next(iter(prog.wobjs.values()))
+    for pid in plan.order:
+        q = plan.patch(pid).pose.joints
+        # the pose the controller's nominal model gives the identified joints, not the identified pose
+        assert pose_error(W @ prog.robtargets[f"pPatch_{pid}"].H_tcp_wobj, ident.controller.fk(q, "flange") @ H_og)[0] < 1e-6
+        assert pose_error(ident.fk(q, "flange") @ H_og, ident.controller.fk(q, "flange") @ H_og)[0] > 1e-5
+    rep = round_trip(plan, files.pgf, robot=ident)  # the controller's IK of them returns the planned joints
+    assert rep.max_joint_error <= 1e-6, rep.joint_errors
+    assert rep.order_ok and rep.speed_violations == []
+
+
 @pytest.mark.parametrize("kind", ["sphere", "freeform"])
 def test_round_trip_resolves_planned_joints(kind, plans, robot, tmp_path):
     plan = plans[kind]

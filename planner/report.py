@@ -30,6 +30,7 @@ import numpy as np
 
 from robots.files import atomic_write_bytes
 
+from .cycle import cycle_parts
 from .errors import PlanInputError, bad_input
 from .plan import CoveragePlan
 
@@ -62,7 +63,12 @@ class FeasibilityReport:
     min_clearance_m : smallest true clearance robot/tool <-> object (scan poses and motion), from the
         plan's validation; min_clearance_scan_m, min_clearance_motion_m separately.
     joint_margin_rad : (6,) smallest distance to [q_min, q_max] per joint along the trajectory.
-    cycle_time_s = motion_time_s + acquisition_time_s.
+    cycle_time_s = motion_time_s + acquisition_time_s; motion_time_s = transition_time_s (home -> approach points
+        -> home) + approach_time_s + retract_time_s (along the beam, planner.cycle).
+    home_rad : (6,) where the motion starts and ends, None for a plan without a home / approach record;
+        approach_distance_m : how far back along the beam each scan pose is approached from and retracted to.
+    beam_segments : [BeamSegment.to_dict()] one per planned patch in visiting order (times, valid, problems), each
+        re-checked on the trajectory; beam_segments_valid of beam_segments_total are on the beam line.
     data_bytes : expected raw volume data (uint8, one volume per planned patch).
     """
 
@@ -86,6 +92,14 @@ class FeasibilityReport:
     validation_valid: bool
     validation_failures: list = field(default_factory=list)
     lost_area_m2_by_reason: dict = field(default_factory=dict)
+    home_rad: list | None = None
+    approach_distance_m: float | None = None
+    transition_time_s: float = float("nan")
+    approach_time_s: float = 0.0
+    retract_time_s: float = 0.0
+    beam_segments: list = field(default_factory=list)
+    beam_segments_valid: int = 0
+    beam_segments_total: int = 0
 
     @property
     def min_joint_margin_rad(self) -> float:
@@ -97,6 +111,16 @@ class FeasibilityReport:
         d["min_joint_margin_rad"] = self.min_joint_margin_rad
         d["data_gib"] = self.data_bytes / 2 ** 30
         return d
+
+    def _approach_lines(self) -> list[str]:
+        if self.home_rad is None:
+            return ["  home / approach: none recorded (the plan predates approaches along the beam)"]
+        home = ", ".join(f"{math.degrees(x):.1f}" for x in self.home_rad)
+        dist = "n/a" if self.approach_distance_m is None else f"{1000 * self.approach_distance_m:.1f} mm"
+        return [f"  home (start and end): [{home}] deg",
+                f"  approach / retract along the beam: {dist}, {self.beam_segments_valid} of {self.beam_segments_total} "
+                f"segments on the beam line; motion = transitions {self.transition_time_s:.1f} s + approach "
+                f"{self.approach_time_s:.1f} s + retract {self.retract_time_s:.1f} s"]
 
     def summary(self) -> str:
         """A few lines for the terminal."""
@@ -113,6 +137,7 @@ class FeasibilityReport:
                  f"  smallest joint-limit margin: {math.degrees(self.min_joint_margin_rad):.1f} deg",
                  f"  cycle time: {self.cycle_time_s:.1f} s (motion {self.motion_time_s:.1f} s + acquisition "
                  f"{self.acquisition_time_s:.1f} s)",
+                 *self._approach_lines(),
                  f"  expected data: {self.data_bytes / 2 ** 30:.2f} GiB ({self.patches_planned} volumes)"]
         lines += [f"  reason: {r}" for r in self.reasons]
         return "\n".join(lines)
@@ -198,6 +223,11 @@ def feasibility_report(plan: CoveragePlan, robot: Robot | None = None, mesh: tri
     from .plan_checks import plan_problems
 
     reasons += [p for p in plan_problems(plan, robot) if not p.startswith("the plan failed its validation")]
+    cyc = cycle_parts(plan, robot)
+    bad = [sg for sg in cyc.segments if not sg.valid]
+    if bad:
+        reasons.append(f"{len(bad)} of {len(cyc.segments)} approach / retract segments fail their check (patch "
+                       f"{', '.join(str(sg.id) for sg in bad[:5])}): {bad[0].problems[0]}")
     total = int(cov_info.get("patches_total", len(plan.patches)))
     return FeasibilityReport(
         feasible=not reasons, reasons=reasons, coverage=coverage,
@@ -212,7 +242,10 @@ def feasibility_report(plan: CoveragePlan, robot: Robot | None = None, mesh: tri
         joint_margin_rad=[float(m) for m in margins], cycle_time_s=float(plan.cycle_time),
         motion_time_s=float(plan.cycle_time) - acq, acquisition_time_s=acq,
         data_bytes=int(n_planned * spec.n_x * spec.n_y * spec.n_z), validation_valid=plan.valid,
-        validation_failures=failures[:20])
+        validation_failures=failures[:20], home_rad=None if cyc.home_rad is None else list(cyc.home_rad),
+        approach_distance_m=cyc.distance_m, transition_time_s=cyc.transitions_s, approach_time_s=cyc.approach_s,
+        retract_time_s=cyc.retract_s, beam_segments=[sg.to_dict() for sg in cyc.segments],
+        beam_segments_valid=cyc.segments_valid, beam_segments_total=len(cyc.segments))
 
 
 # ----------------------------------------------------------------------------- figures
@@ -375,6 +408,10 @@ def scene_data(plan: CoveragePlan, robot: Robot, mesh: trimesh.Trimesh | None = 
         P = P @ H[:3, :3].T + H[:3, 3]
         colour = "#2e7d32" if p.id in set(plan.order) else "#e53935"
         add([(P[i], P[(i + 1) % 4]) for i in range(4)], colour)
+    if plan.approach is not None and len(plan.order) and np.shape(plan.approach.q) == (len(plan.order), 6):
+        H_og = np.asarray(plan.tool["H_og"], float)
+        up = (robot.fk(np.asarray(plan.approach.q, float), robot.flange_frame) @ H_og)[:, :3, 3]
+        add(list(zip(up, plan.scan_poses()[:, :3, 3])), "#6a1b9a")
     if plan.trajectory is not None:
         ts = np.linspace(0.0, plan.trajectory.duration, min(2000, max(50, int(plan.trajectory.duration * 50))))
         H_og = np.asarray(plan.tool["H_og"], float)
@@ -482,6 +519,38 @@ def _palette(n: int) -> list:
     return pal
 
 
+def _motion_rows(report: FeasibilityReport) -> list[tuple[str, str, str]]:
+    """Summary rows of the cycle time, the home configuration and the approach / retract along the beam."""
+    cycle = ("cycle-time", "Cycle time", f"{report.cycle_time_s:.1f} s = motion {report.motion_time_s:.1f} s "
+             f"(transitions {report.transition_time_s:.1f} s + approach {report.approach_time_s:.1f} s + retract "
+             f"{report.retract_time_s:.1f} s) + acquisition {report.acquisition_time_s:.1f} s")
+    if report.home_rad is None:
+        return [cycle, ("home", "Home (start and end)", "none recorded (the plan predates approaches along the beam)")]
+    dist = "n/a" if report.approach_distance_m is None else f"{1000 * report.approach_distance_m:.1f} mm"
+    return [cycle, ("home", "Home (start and end)", "[" + ", ".join(f"{math.degrees(x):.1f}" for x in report.home_rad)
+                    + "] deg"),
+            ("approach", "Approach / retract along the beam", f"{dist} back along the beam; "
+             f"{report.beam_segments_valid} of {report.beam_segments_total} segments on the beam line")]
+
+
+def _patch_rows(plan: CoveragePlan, report: FeasibilityReport) -> str:
+    """The patch table's rows: geometry, loss, joints and the approach / retract segment of each patch."""
+    e = html.escape
+    rank = {pid: k + 1 for k, pid in enumerate(plan.order)}
+    reason = dict(plan.unreachable)
+    segs = {int(sg["id"]): sg for sg in report.beam_segments}
+    out = []
+    for p in plan.patches:
+        q = "" if p.q is None else ", ".join(f"{math.degrees(x):.1f}" for x in p.q)
+        sg = segs.get(p.id)
+        beam = ("<td></td><td></td><td></td>" if sg is None else "<td>{:.3f}</td><td>{:.3f}</td><td>{}</td>".format(
+            sg["approach_s"], sg["retract_s"], "on the beam line" if sg["valid"] else e("; ".join(sg["problems"]))))
+        out.append(f"<tr data-patch='{p.id}'><td>{p.id}</td><td>{rank.get(p.id, '')}</td>"
+                   f"<td>{'yes' if p.id in rank else 'no'}</td><td>{e(p.reason or reason.get(p.id, ''))}</td>"
+                   f"<td>{1000 * p.fov:g}</td><td>{100 * p.coverage:.0f} %</td><td>{q}</td>{beam}</tr>")
+    return "".join(out)
+
+
 def report_html(plan: CoveragePlan, report: FeasibilityReport, scene: dict, figures: dict, title: str) -> str:
     """Self-contained HTML text (inline CSS/JS, figures as base64 PNG, no external resource)."""
     e = html.escape
@@ -496,37 +565,30 @@ def report_html(plan: CoveragePlan, report: FeasibilityReport, scene: dict, figu
     def clr(v):
         return "n/a" if v is None else f"{1000 * v:.2f} mm"
 
-    rows = [("Coverage of the ROI (planned patches)", f"{pct} (required {100 * report.min_coverage:.0f} %)"),
-            ("Patches planned / sampled", f"{report.patches_planned} / {report.patches_total}"),
-            ("Unreachable by reason", e(json.dumps(report.unreachable_by_reason)) or "none"),
-            ("Lost area by reason", e(", ".join(f"{k}: {1e6 * v:.0f} mm^2" for k, v in
-                                                report.lost_area_m2_by_reason.items())) or "none"),
-            ("Minimum clearance to the object", f"{clr(report.min_clearance_m)} (scan poses {clr(report.min_clearance_scan_m)},"
-                                                f" motion {clr(report.min_clearance_motion_m)})"),
-            ("Joint-limit margins", ", ".join(f"q{j + 1} {math.degrees(m):.1f}&deg;"
-                                              for j, m in enumerate(report.joint_margin_rad))),
-            ("Cycle time", f"{report.cycle_time_s:.1f} s = motion {report.motion_time_s:.1f} s + acquisition "
-                           f"{report.acquisition_time_s:.1f} s"),
-            ("Expected data", f"{report.data_bytes / 2 ** 30:.2f} GiB ({report.patches_planned} volumes of "
-                              f"{report.data_bytes // max(report.patches_planned, 1) / 2 ** 20:.0f} MiB)"),
-            ("Validation", "passed" if report.validation_valid else e("; ".join(report.validation_failures[:5])))]
-    summary = "".join(f"<tr><th>{k}</th><td>{v}</td></tr>" for k, v in rows)
-    planned = set(plan.order)
-    reason = dict(plan.unreachable)
-    prow = []
-    for p in plan.patches:
-        k = plan.order.index(p.id) + 1 if p.id in planned else ""
-        q = "" if p.q is None else ", ".join(f"{math.degrees(x):.1f}" for x in p.q)
-        prow.append(f"<tr><td>{p.id}</td><td>{k}</td><td>{'yes' if p.id in planned else 'no'}</td>"
-                    f"<td>{e(p.reason or reason.get(p.id, ''))}</td><td>{1000 * p.fov:g}</td>"
-                    f"<td>{100 * p.coverage:.0f} %</td><td>{q}</td></tr>")
+    rows = [("coverage", "Coverage of the ROI (planned patches)", f"{pct} (required {100 * report.min_coverage:.0f} %)"),
+            ("patches", "Patches planned / sampled", f"{report.patches_planned} / {report.patches_total}"),
+            ("unreachable", "Unreachable by reason", e(json.dumps(report.unreachable_by_reason)) or "none"),
+            ("lost-area", "Lost area by reason", e(", ".join(f"{k}: {1e6 * v:.0f} mm^2" for k, v in
+                                                             report.lost_area_m2_by_reason.items())) or "none"),
+            ("clearance", "Minimum clearance to the object", f"{clr(report.min_clearance_m)} (scan poses "
+                                                             f"{clr(report.min_clearance_scan_m)}, motion "
+                                                             f"{clr(report.min_clearance_motion_m)})"),
+            ("joint-margins", "Joint-limit margins", ", ".join(f"q{j + 1} {math.degrees(m):.1f}&deg;"
+                                                               for j, m in enumerate(report.joint_margin_rad))),
+            *_motion_rows(report),
+            ("data", "Expected data", f"{report.data_bytes / 2 ** 30:.2f} GiB ({report.patches_planned} volumes of "
+                                      f"{report.data_bytes // max(report.patches_planned, 1) / 2 ** 20:.0f} MiB)"),
+            ("validation", "Validation", "passed" if report.validation_valid
+             else e("; ".join(report.validation_failures[:5])))]
+    summary = "".join(f"<tr data-key='{key}'><th>{k}</th><td>{v}</td></tr>" for key, k, v in rows)
     figs = "".join(f"<figure><img alt='{e(name)}' src='data:image/png;base64,{base64.b64encode(png).decode()}'>"
                    f"<figcaption>{e(name)}</figcaption></figure>" for name, png in figures.items())
     swatches = "".join(f"<span style='background:rgb({c[0]},{c[1]},{c[2]})'></span>{k}"
                        for k, c in enumerate(scene["palette"][:cmax + 1]))
     legend = (f"<div class='legend'>planned patches seeing each face: {swatches}</div><div class='legend'>"
               "<span style='background:#2e7d32'></span>planned patch<span style='background:#e53935'></span>unreachable"
-              "<span style='background:#1565c0'></span>OCT tool path<span style='background:#90a4ae'></span>robot"
+              "<span style='background:#1565c0'></span>OCT tool path<span style='background:#6a1b9a'></span>"
+              "approach / retract<span style='background:#90a4ae'></span>robot"
               "<span style='background:#ff9800'></span>tool<span style='background:#8d6e63'></span>table</div>")
     return f"""<!DOCTYPE html>
 <html lang="en"><head><meta charset="utf-8"><title>{e(title)}</title>
@@ -544,8 +606,9 @@ def report_html(plan: CoveragePlan, report: FeasibilityReport, scene: dict, figu
 <h2>Figures</h2>
 {figs}
 <h2>Patches</h2>
-<table><tr><th>id</th><th>order</th><th>planned</th><th>reason</th><th>field (mm)</th><th>A-scan coverage</th><th>q (deg)</th></tr>
-{''.join(prow)}</table>
+<table><tr><th>id</th><th>order</th><th>planned</th><th>reason</th><th>field (mm)</th><th>A-scan coverage</th><th>q (deg)</th>
+<th>approach (s)</th><th>retract (s)</th><th>approach / retract</th></tr>
+{_patch_rows(plan, report)}</table>
 <script type="application/json" id="scene-data">{scene_json}</script>
 <script>{_VIEWER_JS}</script>
 </body></html>

@@ -1,13 +1,19 @@
 """Feasibility report figures against independent computations; self-contained HTML; PNG figures."""
 import base64
+import dataclasses
 import io
+import json
 import re
+from html.parser import HTMLParser
 
 import numpy as np
 import pytest
 
 import robots
+from planner.coverage import Patch
 from planner.errors import PlanInputError
+from planner.losses import Loss, LossReason
+from planner.plan import PlannedPatch
 from planner.report import face_counts, feasibility_report, write_report
 from robots import Tool, load_robot
 
@@ -74,11 +80,20 @@ def test_face_counts_count_overlaps(case):
     assert np.array_equal(counts, expect) and counts.max() >= 1
 
 
-def test_written_report_is_self_contained(case, robot, tmp_path):
+@pytest.fixture(scope="module")
+def written(case, robot, tmp_path_factory):
+    """{name: path} of the report of ``case`` written into a fresh folder."""
+    plan, mesh = case
+    out = tmp_path_factory.mktemp("report")
+    return write_report(plan, out, robot=robot, mesh=mesh, cell=robots.default_cell(), tool=Tool(), min_coverage=0.0)
+
+
+def test_written_report_is_self_contained(case, written):
     import matplotlib.image as mpimg
 
     plan, mesh = case
-    paths = write_report(plan, tmp_path, robot=robot, mesh=mesh, cell=robots.default_cell(), tool=Tool(), min_coverage=0.0)
+    paths = written
+    tmp_path = paths["report.html"].parent
     assert sorted(paths) == ["coverage.png", "joints.png", "report.html", "report.json"]
     text = paths["report.html"].read_text()
     # nothing fetched from elsewhere: every src/href is inline data
@@ -102,3 +117,99 @@ def test_unwritable_report_folder(case, robot, tmp_path):
     f.write_text("x")
     with pytest.raises(PlanInputError, match="cannot be written"):
         write_report(plan, f / "out", robot=robot, mesh=mesh)
+
+
+class _Table(HTMLParser):
+    """The cell texts of the report's rows tagged ``data-key`` (summary) and ``data-patch`` (patch table)."""
+
+    def __init__(self):
+        super().__init__()
+        self.rows, self._row, self._cell = {}, None, None
+
+    def handle_starttag(self, tag, attrs):
+        a = dict(attrs)
+        if tag == "tr" and ("data-key" in a or "data-patch" in a):
+            self._row = a.get("data-key") or int(a["data-patch"])
+            self.rows[self._row] = []
+        elif tag in ("td", "th") and self._row is not None:
+            self._cell = []
+
+    def handle_endtag(self, tag):
+        if tag in ("td", "th") and self._row is not None and self._cell is not None:
+            self.rows[self._row].append("".join(self._cell))
+            self._cell = None
+        elif tag == "tr":
+            self._row = None
+
+    def handle_data(self, data):
+        if self._cell is not None:
+            self._cell.append(data)
+
+
+def _parsed(path):
+    t = _Table()
+    t.feed(path.read_text())
+    return t.rows
+
+
+def test_report_shows_home_and_the_approach_along_the_beam(case, robot, written):
+    """report.json and report.html carry the plan's home, approach distance and each scan's approach / retract
+    (times from the plan's own record, re-checked on the trajectory), and they add up to the cycle time."""
+    plan, mesh = case
+    ap, n = plan.approach, len(plan.order)
+    paths = written
+    d = json.loads(paths["report.json"].read_text())
+    assert d["home_rad"] == pytest.approx(list(ap.home), abs=0) and d["approach_distance_m"] == ap.distance
+    assert [s["id"] for s in d["beam_segments"]] == plan.order and d["beam_segments_valid"] == d["beam_segments_total"] == n
+    down, up = plan.scan_times - ap.arrive, ap.leave - plan.scan_times - plan.dwell
+    assert [s["approach_s"] for s in d["beam_segments"]] == pytest.approx(down, rel=1e-12)
+    assert [s["retract_s"] for s in d["beam_segments"]] == pytest.approx(up, rel=1e-12)
+    assert min(down.min(), up.min()) > 0
+    between = ap.arrive[0] + np.sum(ap.arrive[1:] - ap.leave[:-1]) + plan.trajectory.duration - ap.leave[-1]
+    assert d["transition_time_s"] == pytest.approx(between, rel=1e-9)
+    assert d["approach_time_s"] + d["retract_time_s"] + d["transition_time_s"] == pytest.approx(d["motion_time_s"])
+    # independently: at each approach time the OCT origin is ``distance`` back along the scan pose's beam
+    H_og = np.asarray(plan.tool["H_og"])
+    for k, H in enumerate(plan.scan_poses()):
+        local = np.linalg.inv(H) @ robot.fk(plan.trajectory(ap.arrive[k]), robot.flange_frame) @ H_og
+        np.testing.assert_allclose(local[:3, 3], [0, 0, -ap.distance], atol=1e-6)
+    rows = _parsed(paths["report.html"])
+    assert rows["home"][1] == "[" + ", ".join(f"{np.degrees(x):.1f}" for x in ap.home) + "] deg"
+    assert rows["approach"][1] == f"{1000 * ap.distance:.1f} mm back along the beam; {n} of {n} segments on the beam line"
+    assert f"approach {down.sum():.1f} s + retract {up.sum():.1f} s" in rows["cycle-time"][1]
+    for k, pid in enumerate(plan.order):
+        assert rows[pid][-3:] == [f"{down[k]:.3f}", f"{up[k]:.3f}", "on the beam line"]
+    summary = feasibility_report(plan, robot, mesh, min_coverage=0.0).summary()
+    assert f"{n} of {n} segments on the beam line" in summary and f"{1000 * ap.distance:.1f} mm" in summary
+
+
+def test_report_flags_a_segment_off_the_beam_and_escapes_text(case, robot, tmp_path):
+    """An approach record the trajectory does not follow (a plan file edited by hand) marks that patch's segment
+    invalid and the plan not feasible; text from the plan file (a loss detail, the title) is escaped."""
+    plan, mesh = case
+    ap = plan.approach
+    q = ap.q.copy()
+    q[1, 0] += 0.01  # the second approach point 10 mrad off the trajectory
+    lost = PlannedPatch(Patch(id=99, center=np.zeros(3), normal=np.r_[0, 0, 1.0], H_o_rw=np.eye(4), rot_tolerance=0.0,
+                              coverage=0.0), loss=Loss(LossReason.COLLISION, "<script>alert(1)</script> & co"))
+    bad = dataclasses.replace(plan, approach=dataclasses.replace(ap, q=q), patches=[*plan.patches, lost])
+    rep = feasibility_report(bad, robot, mesh, min_coverage=0.0)
+    assert not rep.feasible and rep.beam_segments_valid == len(plan.order) - 1
+    assert [s["valid"] for s in rep.beam_segments] == [k != 1 for k in range(len(plan.order))]
+    assert any(f"approach / retract segments fail their check (patch {plan.order[1]})" in r for r in rep.reasons)
+    paths = write_report(bad, tmp_path, robot=robot, mesh=mesh, min_coverage=0.0, title="a <b> & 'c'")
+    text = paths["report.html"].read_text()
+    assert "<script>alert" not in text and "&lt;script&gt;alert(1)&lt;/script&gt; &amp; co" in text
+    assert "<title>a &lt;b&gt; &amp; &#x27;c&#x27;</title>" in text
+    rows = _parsed(paths["report.html"])
+    assert rows[plan.order[1]][-1].startswith("the trajectory misses its approach configuration")
+    assert rows[99][3] == str(lost.loss) and "<script>alert(1)</script> & co" in rows[99][3]  # parses back
+    assert rows["approach"][1].endswith(f"{len(plan.order) - 1} of {len(plan.order)} segments on the beam line")
+
+
+def test_report_of_a_plan_without_approach_record(case, robot):
+    plan, mesh = case
+    rep = feasibility_report(dataclasses.replace(plan, approach=None), robot, mesh, min_coverage=0.0)
+    assert rep.home_rad is None and rep.beam_segments == [] and not rep.feasible
+    assert rep.transition_time_s == pytest.approx(rep.motion_time_s)
+    assert "none recorded" in rep.summary()

@@ -138,10 +138,14 @@ def test_full_disk_is_bad_input_with_the_fix(tiny, tmp_path, monkeypatch):
 
 def test_a_refused_stitch_rerun_leaves_the_first_runs_files_as_they_were(tiny, tmp_path):
     out = tmp_path / "st"
-    base = ("stitch", tiny["scan"], "--calib", tiny["calib"], "--out", out, "--chunk", "16")
-    assert run_cli(*base, "--voxel", "500um")[0] == 0
+    moved = tmp_path / "moved.json"  # the same tool 1 mm off: another surface, another fusion
+    H = tiny["H_og"].copy()
+    H[0, 3] += 1e-3
+    moved.write_text(json.dumps({"schema": "oct6d.calibration/1", "H_og": H.tolist(), "H_cg": None}))
+    base = ("stitch", tiny["scan"], "--out", out, "--chunk", "16", "--voxel", "500um")
+    assert run_cli(*base, "--calib", tiny["calib"])[0] == 0
     before = {p.relative_to(out): p.read_bytes() for p in out.rglob("*") if p.is_file()}
-    code, _, err = run_cli(*base, "--voxel", "400um")  # other inputs: refused
+    code, _, err = run_cli(*base, "--calib", moved)  # other inputs: refused
     assert code == 2 and "different inputs" in err
     after = {p.relative_to(out): p.read_bytes() for p in out.rglob("*") if p.is_file()}
     assert after == before  # surface.ply, summary.json and fused.zarr all still the first run's

@@ -8,13 +8,11 @@ import pytest
 import trimesh
 
 from oct6d.cli import main
-from planner.bundle import export_bundle
 from planner.errors import PlanInputError
-from robots import ControllerIO, load_cell
+from robots import load_cell
 from robots.errors import RobotInputError
 
 from .cell_files import cell_toml
-from .rapid_plan_fixtures import make_plan_with_mesh
 
 
 def strip_mesh(path, x0=0.70, x1=0.80):
@@ -86,6 +84,10 @@ def test_a_calibration_without_H_og_is_refused_not_replaced_by_the_nominal_one(s
 
 
 def test_export_bundle_states_the_verdict_and_is_all_or_nothing(tmp_path):
+    from planner.bundle import export_bundle
+
+    from .rapid_plan_fixtures import make_plan_with_mesh
+
     plan, mesh = make_plan_with_mesh("sphere", 4, seed=1)
     b = export_bundle(plan, tmp_path / "ok", mesh=mesh, min_coverage=0.0)
     assert b.feasibility.feasible and b.pgf is not None and b.rapid_skipped == ""
@@ -121,6 +123,8 @@ def test_bad_controller_sections_are_named(line, words, tmp_path):
 
 
 def test_the_controller_section_is_read(tmp_path):
+    from robots import ControllerIO
+
     p = tmp_path / "cell.toml"
     p.write_text(CELL + "home_deg = [0, -10, 20, 0, 45, 90]\n")
     io = load_cell(p).controller
@@ -131,6 +135,7 @@ def test_the_controller_section_is_read(tmp_path):
 def test_the_acquisition_hook_gets_each_patch_s_own_scan_field(tmp_path):
     import dataclasses
 
+    from planner.bundle import export_bundle
     from planner.rapid import read_rapid
 
     from .rapid_plan_fixtures import make_plan

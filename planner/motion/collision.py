@@ -41,7 +41,8 @@ from robots.tool import Shape
 from robots.typing import ArrayLike
 
 from ..errors import PlanInputError, bad_input
-from .kinematics import joint_placements, joint_tables
+from .kinematics import frame_poses, joint_tables
+from .obb import half_extents, separated
 
 if TYPE_CHECKING:
     import trimesh
@@ -341,8 +342,13 @@ class CollisionWorld:
         self._link_order = sorted(self._fids)
         self._shape_link = np.array([self._link_order.index(mv.link) for mv in self.moving], int)
         self._H_shape = np.array([np.asarray(mv.shape.H_shape_parent, float) for mv in self.moving])
+        # each shape's pose in the frame of the joint moving it (-1: the base), for the batched kinematics
+        self._shape_joint = np.array([self._joints.frame_joint[mv.link][0] for mv in self.moving], int)
+        self._shape_in_joint = np.array([self._joints.frame_joint[mv.link][1] @ self._H_shape[k]
+                                         for k, mv in enumerate(self.moving)])
         self._centres = self._H[:, :3, 3]
         self._radii = np.array([m.radius for m in self.moving])
+        self._half_swept = np.array([half_extents(m.shape, self.resolution) for m in self.moving]).reshape(-1, 3)
         self._moved_by = np.array([[j <= m.joint for j in range(len(self._joints.axes))] for m in self.moving])
 
     def _pair_bounds(self, bounds: list[tuple]) -> None:
@@ -456,6 +462,13 @@ class CollisionWorld:
             out[cand] = d - obj.max_edge - radii <= reach
         return out
 
+    def _boxes_apart(self, H, pairs) -> np.ndarray:
+        """(M,) True where the boxes holding the swept shapes of self pair ``pairs[m]`` are disjoint, with the shapes
+        at poses H (M, K, 4, 4): FCL cannot find these pairs in contact (planner.motion.obb)."""
+        i, k = self._pp_i[pairs], self._pp_k[pairs]
+        m = np.arange(len(pairs))
+        return separated(H[m, i], self._half_swept[i], H[m, k], self._half_swept[k])
+
     def _hit(self, a, b) -> bool:
         res = fcl.CollisionResult()
         return fcl.collide(a, b, self._req, res) > 0
@@ -464,7 +477,8 @@ class CollisionWorld:
     def collisions(self, q: ArrayLike, first_only: bool = False) -> list[tuple[str, str]]:
         """Pairs (name, name) violating the safety rule at ``q`` (rad); empty when ``q`` is valid.
 
-        A bounding-sphere test (numpy, all pairs at once) selects the pairs FCL has to look at.
+        A bounding-sphere test (numpy, all pairs at once), then for self pairs a bounding-box separating-axis
+        test, select the pairs FCL has to look at.
         """
         self._place(np.asarray(q, float))
         c = self._centres
@@ -489,7 +503,8 @@ class CollisionWorld:
                         return out
         if len(self._pp_i):
             d = np.linalg.norm(c[self._pp_i] - c[self._pp_k], axis=1)
-            for p in np.flatnonzero(d <= self._radii[self._pp_i] + self._radii[self._pp_k] + 2 * res):
+            near = np.flatnonzero(d <= self._radii[self._pp_i] + self._radii[self._pp_k] + 2 * res)
+            for p in near[~self._boxes_apart(np.broadcast_to(self._H, (len(near), *self._H.shape)), near)]:
                 i, k = self._pairs_self[p]
                 if self._hit(self._sync(i, "swept"), self._sync(k, "swept")):
                     out.append((self.moving[i].name, self.moving[k].name))
@@ -571,16 +586,9 @@ class CollisionWorld:
 
     # ------------------------------------------------------------------ batched certification
     def _fk_batch(self, Q):
-        """Vectorised forward kinematics of N configurations (numpy, from the Pinocchio model's
-        constant joint placements): joint placements (N, n, 4, 4) and shape poses (N, K, 4, 4)."""
-        oMi = joint_placements(self._joints, Q)
-        N = len(oMi)
-        P = np.empty((N, len(self._link_order), 4, 4))
-        for li, ln in enumerate(self._link_order):
-            pj, Hf = self._joints.frame_joint[ln]
-            P[:, li] = Hf if pj < 0 else oMi[:, pj] @ Hf
-        H = P[:, self._shape_link] @ self._H_shape
-        return oMi, H
+        """Vectorised forward kinematics of N configurations (numba, from the Pinocchio model's constant joint
+        placements): joint placements (N, n, 4, 4) and shape poses (N, K, 4, 4)."""
+        return frame_poses(self._joints, Q, self._shape_joint, self._shape_in_joint)
 
     def _radii_batch(self, oMi, H) -> np.ndarray:
         """r_j (N, n) as :meth:`reach_radii`, from batched joint placements and shape poses."""
@@ -607,7 +615,7 @@ class CollisionWorld:
         """Index of the first configuration of ``Q`` (N, 6) that is invalid (limits, collision), or -1.
 
         Forward kinematics per configuration, then one vectorised bounding-sphere broad phase over
-        all configurations and pairs; FCL runs only on the pairs it keeps.
+        all configurations and pairs (self pairs also by their bounding boxes); FCL runs only on the pairs it keeps.
         """
         Q = np.asarray(Q, float)
         lo, hi = np.asarray(self.robot.q_min), np.asarray(self.robot.q_max)
@@ -630,6 +638,9 @@ class CollisionWorld:
         if len(self._pp_i):
             d = np.sqrt(np.sum((C[:, self._pp_i] - C[:, self._pp_k]) ** 2, axis=2))
             hit_self = d <= self._radii[self._pp_i] + self._radii[self._pp_k] + 2 * res
+            n, c = np.nonzero(hit_self)
+            apart = self._boxes_apart(H[n], c)
+            hit_self[n[apart], c[apart]] = False
         return self._narrow_phase(H, hit_obj, hit_st, hit_self, -1 if first_bad == N else first_bad)
 
     def _narrow_phase(self, H, hit_obj, hit_st, hit_self, n_bad: int) -> int:

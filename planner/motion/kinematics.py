@@ -2,8 +2,9 @@
 
 Pinocchio computes one configuration per call; the planner's dense checks (1 ms samples of a timed
 trajectory, certification of continuous motion) need thousands at once. :func:`joint_placements` gives
-every joint's pose for N configurations in a few vectorised products, and :class:`ProbeKinematics` the
-position and linear Jacobian of a point fixed to the flange (the OCT frame origin) from them.
+every joint's pose for N configurations, and :class:`ProbeKinematics` the position, linear Jacobian and
+speed of a point fixed to the flange (the OCT frame origin), by numba kernels (compiled once, cached on
+disk) that chain the constant placements one configuration at a time, about 0.1 us per joint.
 Revolute joints about their own x, y or z axis only (others are refused).
 """
 from __future__ import annotations
@@ -12,14 +13,12 @@ from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
+from numba import njit
 
 from ..errors import PlanInputError, bad_input
 
 if TYPE_CHECKING:
     from robots.typing import ArrayLike
-
-#: configurations per vectorised block (bounds the memory of a long trajectory's dense checks)
-CHUNK = 20000
 
 
 @dataclass
@@ -53,35 +52,108 @@ def joint_tables(model: Any, frame_ids: dict[str, int]) -> JointTables:
                        [np.array(model.jointPlacements[j].homogeneous) for j in joints], frame_joint)
 
 
-def joint_placements(tables: JointTables, Q: ArrayLike) -> np.ndarray:
-    """Pose in RW of every joint frame for N configurations: Q (N, n) rad -> (N, n, 4, 4).
+@njit(cache=True)
+def _chain(Q, placements, parents, axis, out):  # pragma: no cover - compiled
+    """out[n, j] = pose in RW of joint j at configuration Q[n] (see :func:`joint_placements`)."""
+    N, nj = Q.shape
+    for n in range(N):
+        for j in range(nj):
+            jp = placements[j]
+            p = parents[j]
+            o = out[n, j]
+            if p < 0:
+                for r in range(3):
+                    for k in range(4):
+                        o[r, k] = jp[r, k]
+            else:
+                P = out[n, p]
+                for r in range(3):
+                    for k in range(4):
+                        o[r, k] = P[r, 0] * jp[0, k] + P[r, 1] * jp[1, k] + P[r, 2] * jp[2, k]
+                    o[r, 3] += P[r, 3]
+            o[3, 0] = 0.0
+            o[3, 1] = 0.0
+            o[3, 2] = 0.0
+            o[3, 3] = 1.0
+            # the joint's own turn about its axis mixes the two other columns
+            b = (axis[j] + 1) % 3
+            d = (axis[j] + 2) % 3
+            c, s_ = np.cos(Q[n, j]), np.sin(Q[n, j])
+            for r in range(3):
+                cb, cd = o[r, b], o[r, d]
+                o[r, b] = c * cb + s_ * cd
+                o[r, d] = c * cd - s_ * cb
 
-    Rotations (N, 3, 3) and origins (N, 3) are chained separately: the constant placement is one
-    (3N, 3) x (3, 3) product, the joint's own turn mixes two columns (no 4 x 4 products)."""
-    Q = np.atleast_2d(np.asarray(Q, float))
-    N, nj = len(Q), len(tables.axes)
-    c, s_ = np.cos(Q), np.sin(Q)
-    oMi = np.zeros((N, nj, 4, 4))
-    oMi[:, :, 3, 3] = 1.0
-    for j in range(nj):
-        jp = tables.placements[j]
-        parent = tables.parents[j]
-        if parent < 0:
-            R = np.broadcast_to(jp[:3, :3], (N, 3, 3)).copy()
-            t = np.broadcast_to(jp[:3, 3], (N, 3))
-        else:
-            Rp = oMi[:, parent, :3, :3]
-            R = (Rp.reshape(-1, 3) @ jp[:3, :3]).reshape(N, 3, 3)
-            t = oMi[:, parent, :3, 3] + Rp @ jp[:3, 3]
-        b, d = [(1, 2), (2, 0), (0, 1)]["XYZ".index(tables.axis_names[j])]
-        cb, cd = R[:, :, b].copy(), R[:, :, d]
-        cj, sj = c[:, j, None], s_[:, j, None]
-        out = oMi[:, j]
-        out[:, :3, :3] = R
-        out[:, :3, b] = cj * cb + sj * cd
-        out[:, :3, d] = cj * cd - sj * cb
-        out[:, :3, 3] = t
-    return oMi
+
+def _kernel_tables(tables: JointTables) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(placements (n, 4, 4), parents (n,), axis index 0/1/2 (n,)) as contiguous arrays for the kernels."""
+    return (np.ascontiguousarray(np.array(tables.placements, float)), np.asarray(tables.parents, np.int64),
+            np.array(["XYZ".index(a) for a in tables.axis_names], np.int64))
+
+
+def joint_placements(tables: JointTables, Q: ArrayLike) -> np.ndarray:
+    """Pose in RW of every joint frame for N configurations: Q (N, n) rad -> (N, n, 4, 4)."""
+    Q = np.ascontiguousarray(np.atleast_2d(np.asarray(Q, float)))
+    placements, parents, axis = _kernel_tables(tables)
+    out = np.empty((len(Q), len(parents), 4, 4))
+    _chain(Q, placements, parents, axis, out)
+    return out
+
+
+@njit(cache=True)
+def _frames(oMi, joint, placement, out):  # pragma: no cover - compiled
+    """out[n, k] = oMi[n, joint[k]] @ placement[k] (placement[k] itself where joint[k] < 0)."""
+    for n in range(oMi.shape[0]):
+        for k in range(joint.shape[0]):
+            B = placement[k]
+            o = out[n, k]
+            if joint[k] < 0:
+                o[:, :] = B
+                continue
+            A = oMi[n, joint[k]]
+            for r in range(3):
+                for c in range(4):
+                    o[r, c] = A[r, 0] * B[0, c] + A[r, 1] * B[1, c] + A[r, 2] * B[2, c]
+                o[r, 3] += A[r, 3]
+            o[3, :] = B[3, :]
+
+
+def frame_poses(tables: JointTables, Q: ArrayLike, joint: ArrayLike, placement: ArrayLike) -> tuple[np.ndarray, np.ndarray]:
+    """(joint poses (N, n, 4, 4), frame poses (N, K, 4, 4)) in RW for N configurations Q (N, n) rad, of K frames
+    fixed to joints ``joint`` (K,) (-1: the base) at ``placement`` (K, 4, 4) in them."""
+    oMi = joint_placements(tables, Q)
+    placement = np.ascontiguousarray(np.asarray(placement, float))
+    out = np.empty((len(oMi), len(placement), 4, 4))
+    _frames(oMi, np.asarray(joint, np.int64), placement, out)
+    return oMi, out
+
+
+@njit(cache=True)
+def _probe(Q, dQ, placements, parents, axis, joint, H, moves, points, speeds):  # pragma: no cover - compiled
+    """points[n] = position of the point H (4x4 in joint ``joint``'s frame) at Q[n]; speeds[n] = |J(Q[n]) dQ[n]|
+    (skipped when dQ has no rows)."""
+    N, nj = Q.shape
+    M = np.empty((1, nj, 4, 4))
+    for n in range(N):
+        _chain(Q[n:n + 1], placements, parents, axis, M)
+        F = M[0, joint]
+        for r in range(3):
+            points[n, r] = F[r, 0] * H[0, 3] + F[r, 1] * H[1, 3] + F[r, 2] * H[2, 3] + F[r, 3]
+        if dQ.shape[0] == 0:
+            continue
+        vx = vy = vz = 0.0
+        for j in range(nj):
+            if not moves[j]:
+                continue
+            z = M[0, j, :3, axis[j]]
+            dx = points[n, 0] - M[0, j, 0, 3]
+            dy = points[n, 1] - M[0, j, 1, 3]
+            dz = points[n, 2] - M[0, j, 2, 3]
+            w = dQ[n, j]
+            vx += w * (z[1] * dz - z[2] * dy)
+            vy += w * (z[2] * dx - z[0] * dz)
+            vz += w * (z[0] * dy - z[1] * dx)
+        speeds[n] = np.sqrt(vx * vx + vy * vy + vz * vz)
 
 
 class ProbeKinematics:
@@ -95,26 +167,36 @@ class ProbeKinematics:
         model = robot.model
         self._tables = joint_tables(model, {"flange": model.getFrameId(robot.flange_frame)})
         pj, Hf = self._tables.frame_joint["flange"]
+        if pj < 0:
+            raise bad_input(PlanInputError, "robot flange frame", robot.flange_frame, "no joint moves it: not an arm")
         self._joint, self._H = pj, Hf @ np.asarray(H_og, float)
         up, j = set(), pj
         while j >= 0:
             up.add(j)
             j = self._tables.parents[j]
         self._moves = np.array([j in up for j in range(len(self._tables.axes))], bool)
+        self._kernel = _kernel_tables(self._tables)
 
     def points(self, Q: ArrayLike) -> np.ndarray:
         """Q (N, 6) rad -> (N, 3) positions (m) of the point in RW."""
-        Q = np.atleast_2d(np.asarray(Q, float))
-        return np.concatenate([self._place(Q[k:k + CHUNK])[1] for k in range(0, len(Q), CHUNK)] or [np.zeros((0, 3))])
+        return self.points_speeds(Q)[0]
 
-    def _place(self, Q):
-        oMi = joint_placements(self._tables, Q)
-        H = self._H if self._joint < 0 else oMi[:, self._joint] @ self._H
-        return oMi, np.broadcast_to(np.asarray(H)[..., :3, 3], (len(oMi), 3))
+    def points_speeds(self, Q: ArrayLike, dQ: ArrayLike | None = None) -> tuple[np.ndarray, np.ndarray]:
+        """(positions (N, 3) m, speeds (N,) m/s) of the point at joint positions Q (N, 6) rad and rates dQ (N, 6)
+        rad/s, one kinematics pass for both (without dQ the speeds are empty)."""
+        Q = np.ascontiguousarray(np.atleast_2d(np.asarray(Q, float)))
+        dQ = np.zeros((0, Q.shape[1])) if dQ is None else np.ascontiguousarray(np.atleast_2d(np.asarray(dQ, float)))
+        if len(dQ) and dQ.shape != Q.shape:
+            raise bad_input(PlanInputError, "dQ.shape", dQ.shape, f"give one joint rate per configuration {Q.shape}")
+        points, speeds = np.empty((len(Q), 3)), np.empty(len(dQ))
+        placements, parents, axis = self._kernel
+        _probe(Q, dQ, placements, parents, axis, self._joint, self._H, self._moves, points, speeds)
+        return points, speeds
 
     def __call__(self, q) -> np.ndarray:
         q = np.asarray(q, float)
-        oMi, p = self._place(q)
+        oMi = joint_placements(self._tables, np.atleast_2d(q))
+        p = (oMi[:, self._joint] @ self._H)[:, :3, 3]
         z = np.einsum("njab,jb->nja", oMi[:, :, :3, :3], self._tables.axes)
         J = np.cross(z, p[:, None, :] - oMi[:, :, :3, 3]) * self._moves[None, :, None]
         J = np.transpose(J, (0, 2, 1))
@@ -122,6 +204,8 @@ class ProbeKinematics:
 
     def speeds(self, Q: ArrayLike, dQ: ArrayLike) -> np.ndarray:
         """(N,) speed (m/s) of the point for joint positions Q (N, 6) rad and rates dQ (N, 6) rad/s."""
-        Q, dQ = np.atleast_2d(np.asarray(Q, float)), np.atleast_2d(np.asarray(dQ, float))
-        return np.concatenate([np.linalg.norm(np.einsum("nij,nj->ni", self(Q[k:k + CHUNK]), dQ[k:k + CHUNK]), axis=1)
-                               for k in range(0, len(Q), CHUNK)] or [np.zeros(0)])
+        Q = np.atleast_2d(np.asarray(Q, float))
+        dQ = np.atleast_2d(np.asarray(dQ, float))
+        if len(Q) == 0:
+            return np.zeros(0)
+        return self.points_speeds(Q, dQ)[1]

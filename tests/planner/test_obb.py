@@ -1,0 +1,111 @@
+"""Bounding-box separating-axis test and the batched kinematics kernels, against FCL and Pinocchio."""
+import fcl
+import numpy as np
+import pytest
+from scipy.spatial.transform import Rotation
+
+import robots
+from planner.motion.collision import CollisionWorld
+from planner.motion.kinematics import ProbeKinematics
+from planner.motion.obb import half_extents, separated
+from robots.tool import Shape
+
+
+def _poses(rng, m, spread=0.12):
+    H = np.tile(np.eye(4), (m, 1, 1))
+    H[:, :3, :3] = Rotation.random(m, random_state=int(rng.integers(1 << 30))).as_matrix()
+    H[:, :3, 3] = rng.uniform(-spread, spread, (m, 3))
+    return H
+
+
+def _fcl(kind, dims, H):
+    geom = {"box": lambda: fcl.Box(*dims), "cylinder": lambda: fcl.Cylinder(*dims), "sphere": lambda: fcl.Sphere(*dims)}
+    return fcl.CollisionObject(geom[kind](), fcl.Transform(H[:3, :3], H[:3, 3]))
+
+
+def test_separated_boxes_agree_with_fcl_exactly():
+    """Two boxes: 'separated' exactly when FCL finds no contact (parallel and random orientations)."""
+    rng = np.random.default_rng(3)
+    m = 3000
+    Ha, Hb = _poses(rng, m), _poses(rng, m)
+    Hb[:500, :3, :3] = Ha[:500, :3, :3]  # parallel faces and edges: the degenerate edge axes
+    a, b = rng.uniform(0.01, 0.08, (m, 3)), rng.uniform(0.01, 0.08, (m, 3))
+    sep = separated(Ha, a, Hb, b)
+    req = fcl.CollisionRequest()
+    hit = np.array([fcl.collide(_fcl("box", 2 * a[i], Ha[i]), _fcl("box", 2 * b[i], Hb[i]), req,
+                                fcl.CollisionResult()) > 0 for i in range(m)])
+    assert 0.2 < sep.mean() < 0.8  # both verdicts occur
+    np.testing.assert_array_equal(sep, ~hit)
+
+
+@pytest.mark.parametrize("kinds", [("cylinder", "box"), ("cylinder", "cylinder"), ("sphere", "cylinder")])
+def test_separated_primitives_never_touch(kinds):
+    """Cylinders and spheres inflated by a distance lie in their boxes: 'separated' pairs never touch in FCL."""
+    rng = np.random.default_rng(5)
+    m, inflate = 1500, 0.002
+    shapes = {"box": lambda: (rng.uniform(0.02, 0.1, 3),), "cylinder": lambda: (rng.uniform(0.01, 0.05, 2),),
+              "sphere": lambda: (rng.uniform(0.01, 0.05, 1),)}
+    Ha, Hb = _poses(rng, m, 0.05), _poses(rng, m, 0.05)
+    n_sep = 0
+    for i in range(m):
+        sa, sb = (Shape(k, k, tuple(shapes[k]()[0]), np.eye(4)) for k in kinds)
+        dims = [(np.asarray(s.dims) + ([2 * inflate] * 3 if s.kind == "box" else
+                                       [inflate, 2 * inflate] if s.kind == "cylinder" else [inflate])) for s in (sa, sb)]
+        sep = separated(Ha[i:i + 1], half_extents(sa, inflate)[None], Hb[i:i + 1], half_extents(sb, inflate)[None])[0]
+        if sep:
+            n_sep += 1
+            assert fcl.collide(_fcl(sa.kind, dims[0], Ha[i]), _fcl(sb.kind, dims[1], Hb[i]), fcl.CollisionRequest(),
+                               fcl.CollisionResult()) == 0
+    assert 0.1 * m < n_sep < 0.9 * m
+
+
+@pytest.fixture(scope="module")
+def cell():
+    return robots.default_cell()
+
+
+def test_world_verdicts_equal_fcl_on_every_checked_pair(cell):
+    """in_collision and configs_free (bounding spheres, boxes, then FCL) give the verdict of FCL on every checked
+    self and table pair with fresh transforms, on configurations where the wrist folds onto the tool."""
+    r = cell.robot
+    world = CollisionWorld(r, cell.tool, table_z=cell.table_z)
+    rng = np.random.default_rng(11)
+    Q = rng.uniform(r.q_min, r.q_max, (300, 6))
+    Q[:150, 4] = rng.uniform(r.q_min[4], r.q_max[4], 150)  # joint 5 anywhere: the tool folds onto the arm
+    req = fcl.CollisionRequest()
+    H = world.shape_poses(Q)
+
+    def naive(n):
+        def obj(k, kind):
+            o = getattr(world.moving[k], kind)
+            o.setTransform(fcl.Transform(H[n, k, :3, :3], H[n, k, :3, 3]))
+            return o
+        hit = any(fcl.collide(obj(i, "swept"), world.static[s][1], req, fcl.CollisionResult()) > 0
+                  for i, s in world._pairs_static)
+        return hit or any(fcl.collide(obj(i, "swept"), obj(k, "swept"), req, fcl.CollisionResult()) > 0
+                          for i, k in world._pairs_self)
+
+    expect = np.array([naive(n) for n in range(len(Q))])
+    single = np.array([world.in_collision(q) for q in Q])
+    assert 0.1 < expect.mean() < 0.9
+    np.testing.assert_array_equal(single, expect)
+    first = np.flatnonzero(expect)
+    assert world.configs_free(Q) == first[0]
+    assert world.configs_free(Q[~expect]) == -1
+
+
+def test_probe_kernel_matches_pinocchio(cell):
+    """Probe positions and speeds of the numba kernel equal Pinocchio's frame placement and Jacobian."""
+    r, H_og = cell.robot, cell.tool.H_og
+    rng = np.random.default_rng(1)
+    Q, dQ = rng.uniform(r.q_min, r.q_max, (40, 6)), rng.normal(0, 1, (40, 6))
+    kin = ProbeKinematics(r, H_og)
+    P, S = kin.points_speeds(Q, dQ)
+    for q, dq, p, s in zip(Q, dQ, P, S):
+        Hf = r.fk(q, r.flange_frame)
+        np.testing.assert_allclose(p, (Hf @ H_og)[:3, 3], atol=1e-12)
+        J = r.jacobian(q, r.flange_frame)  # (6, 6) world-aligned at the flange origin: v, w
+        v = J[:3] @ dq + np.cross(J[3:] @ dq, Hf[:3, :3] @ H_og[:3, 3])
+        assert s == pytest.approx(np.linalg.norm(v), rel=1e-10)
+    np.testing.assert_allclose(kin.speeds(Q, dQ), S)
+    np.testing.assert_allclose(kin.points(Q), P)

@@ -23,6 +23,7 @@ import numpy as np
 
 from ..errors import PlanInputError, bad_input
 from ..losses import Loss, LossReason
+from .kinematics import ProbeKinematics
 
 if TYPE_CHECKING:
     from planner.motion.collision import CollisionWorld
@@ -171,7 +172,7 @@ def beam_line(world: CollisionWorld, tool: Tool, q_scan: ArrayLike, H_scan: Arra
 
 def _line_errors(robot, H_og, Q, H_scan) -> tuple[float, float, float]:
     """(largest distance from the beam line (m), largest rotation (rad), largest offset back along it (m))."""
-    H = robot.fk(Q, robot.flange_frame) @ H_og
+    H = ProbeKinematics(robot, H_og).poses(Q)
     local = np.linalg.inv(H_scan) @ H
     lateral = float(np.max(np.linalg.norm(local[:, :2, 3], axis=1)))
     c = np.clip((np.trace(local[:, :3, :3], axis1=1, axis2=2) - 1) / 2, -1, 1)

@@ -42,7 +42,7 @@ from robots.typing import ArrayLike
 
 from ..errors import PlanInputError, bad_input
 from .kinematics import frame_poses, joint_tables
-from .obb import half_extents, separated
+from .obb import half_extents, point_distance, separated
 
 if TYPE_CHECKING:
     import trimesh
@@ -758,35 +758,61 @@ class CollisionWorld:
         P = np.atleast_2d(np.asarray(points, float))
         if self._obj is None:
             return np.zeros(len(P), bool)
-        d, _ = self._obj.tree.query(P)
-        return d <= distance + self._obj.max_edge
+        reach = distance + self._obj.max_edge
+        d, _ = self._obj.tree.query(P, distance_upper_bound=reach * (1 + 1e-9) + 1e-12)  # farther: inf, not near
+        return d <= reach
 
-    def object_clearance(self, q: ArrayLike) -> float:
-        """Distance (m) from robot + tool to the object at ``q`` (inf without object)."""
+    def min_object_clearance(self, Q: ArrayLike) -> float:
+        """min(object_clearance(q) for q in Q) (m; inf without object or configurations), computed in order of a
+        cheap lower bound per configuration and stopped once that bound reaches the smallest distance found."""
+        Q = np.asarray(Q, float).reshape(-1, len(self.robot.q_min))
+        obj = self._obj
+        if obj is None or not len(Q):
+            return float("inf")
+        d_v, _ = obj.tree.query(self.shape_poses(Q)[:, :, :3, 3])
+        lb = np.min(d_v - obj.max_edge - self._radii, axis=1) - 1e-9  # 1 nm: the two kinematics' rounding
+        best = float("inf")
+        for n in np.argsort(lb, kind="stable"):
+            if lb[n] >= best:
+                break
+            best = min(best, self.object_clearance(Q[n], below=best))
+        return best
+
+    def object_clearance(self, q: ArrayLike, below: float = float("inf")) -> float:
+        """Distance (m) from robot + tool to the object at ``q`` (inf without object); with ``below``, any value
+        >= ``below`` may stand for a distance known to be at least that."""
         obj = self._obj
         if obj is None:
             return float("inf")
         self._place(np.asarray(q, float))
         # exact distances in order of a cheap lower bound (nearest vertex minus the longest edge and the shape's
-        # bounding radius); stop once the bound exceeds the best distance found. Each exact query runs on the
-        # patch of the mesh that can hold the closest point: the closest point p* to a shape of bounding radius
-        # R around c has |p* - c| <= d(shape, mesh) + R <= d_vertex + R, and every triangle through such a
-        # point has a vertex within d_vertex + R + max_edge of c.
+        # bounding radius); stop once the bound exceeds the best distance found
         c = self._centres
         d_v, _ = obj.tree.query(c)
         lb = np.maximum(d_v - obj.max_edge - self._radii, 0.0)
-        best = float("inf")
+        best = float(below)
         for k in np.argsort(lb):
             if lb[k] >= best:
                 break
-            near = obj.tree.query_ball_point(c[k], d_v[k] + self._radii[k] + obj.max_edge)
-            target = obj.body
-            if len(near) < 2000:  # a small patch: a BVH of it is much cheaper to query than the whole mesh
-                faces = np.unique(obj.vertex_faces[near].ravel())
-                faces = faces[faces >= 0]
-                target = fcl.CollisionObject(mesh_bvh(obj.vertices, obj.faces[faces]), fcl.Transform())
-            best = min(best, self._dist(self._sync(int(k), "nominal"), target))
+            best = min(best, self._shape_object_distance(obj, int(k), best))
         return best
+
+    def _shape_object_distance(self, obj: _ObjectIndex, k: int, best: float) -> float:
+        """FCL distance (m) from moving shape k (true size, placed) to the object mesh, or a value >= ``best`` when
+        it cannot be below it. The exact query runs on the triangles that can hold the closest point: with ``ub`` the
+        distance from the shape to its nearest mesh vertex (an upper bound), the closest point lies within ub of
+        the shape, so every vertex of its triangle within ub + max_edge."""
+        d = point_distance(self.moving[k].shape, self._H[k], obj.vertices)
+        ub = float(d.min())
+        if ub - obj.max_edge >= best:  # every mesh point is within max_edge of a vertex
+            return ub - obj.max_edge
+        target = obj.body
+        if ub > 0:  # not touching: a BVH of the few candidate triangles is much cheaper to query than the whole mesh
+            faces = np.unique(obj.vertex_faces[d <= ub + obj.max_edge].ravel())
+            tri = obj.faces[faces[faces >= 0]]
+            used, local = np.unique(tri, return_inverse=True)  # only the vertices these triangles use
+            target = fcl.CollisionObject(mesh_bvh(obj.vertices[used], local.reshape(tri.shape)), fcl.Transform())
+        return self._dist(self._sync(k, "nominal"), target)
 
     def _dist(self, a, b) -> float:
         res = fcl.DistanceResult()

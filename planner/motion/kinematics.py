@@ -157,7 +157,7 @@ def _probe(Q, dQ, placements, parents, axis, joint, H, moves, points, speeds):  
 
 
 class ProbeKinematics:
-    """Position and linear Jacobian of a point fixed to the flange (e.g. the OCT origin), batched.
+    """Pose, position, linear Jacobian and speed of a frame fixed to the flange (e.g. the OCT frame), batched.
 
     robot : robots.Robot; H_og : (4, 4) pose of the point's frame in the flange frame (only its origin counts).
     ``kin(q)`` is the (3, 6) Jacobian (m/rad) at one configuration, ``kin(Q)`` the (N, 3, 6) ones at Q (N, 6).
@@ -176,6 +176,10 @@ class ProbeKinematics:
             j = self._tables.parents[j]
         self._moves = np.array([j in up for j in range(len(self._tables.axes))], bool)
         self._kernel = _kernel_tables(self._tables)
+
+    def poses(self, Q: ArrayLike) -> np.ndarray:
+        """Q (N, 6) rad -> (N, 4, 4) poses in RW of the point's frame (``H_og`` on the flange)."""
+        return frame_poses(self._tables, Q, [self._joint], self._H[None])[1][:, 0]
 
     def points(self, Q: ArrayLike) -> np.ndarray:
         """Q (N, 6) rad -> (N, 3) positions (m) of the point in RW."""

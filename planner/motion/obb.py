@@ -1,4 +1,4 @@
-"""Oriented bounding boxes of collision primitives and the separating-axis test, batched over many pairs.
+"""Cheap geometry of collision primitives for the broad phases: bounding boxes, separating axes, point distances.
 
 A primitive (box, cylinder along its z axis, sphere) inflated by a distance lies inside the box with its
 frame and the half extents :func:`half_extents` gives. Two boxes are disjoint exactly when one of 15 axes
@@ -6,6 +6,8 @@ frame and the half extents :func:`half_extents` gives. Two boxes are disjoint ex
 Ericson, "Real-Time Collision Detection", 4.4.1), so :func:`separated` True proves that the primitives
 inside do not touch and the exact (FCL) test can be skipped. The test errs towards "not separated": the
 projections are widened by ``SLACK``, which also keeps near-parallel edge axes from separating by rounding.
+:func:`point_distance` gives the exact distance from a primitive to many points (mesh vertices), which bounds
+its distance to the mesh from above.
 """
 from __future__ import annotations
 
@@ -46,3 +48,15 @@ def separated(Ha: np.ndarray, a: np.ndarray, Hb: np.ndarray, b: np.ndarray) -> n
             rb = b[:, j1] * A[:, i, j2] + b[:, j2] * A[:, i, j1]
             out |= np.abs(t[:, i2] * R[:, i1, j] - t[:, i1] * R[:, i2, j]) > ra + rb + SLACK
     return out
+
+
+def point_distance(shape: Shape, H: np.ndarray, P: np.ndarray) -> np.ndarray:
+    """(n,) distance (m) from ``shape`` (true size) at pose H (4, 4) in RW to the points P (n, 3) in RW; 0 inside."""
+    p = (np.asarray(P, float) - H[:3, 3]) @ H[:3, :3]  # the points in the shape's frame
+    d = np.asarray(shape.dims, float)
+    if shape.kind == "box":
+        return np.linalg.norm(np.maximum(np.abs(p) - d / 2, 0.0), axis=1)
+    if shape.kind == "cylinder":
+        radial = np.maximum(np.hypot(p[:, 0], p[:, 1]) - d[0], 0.0)
+        return np.hypot(radial, np.maximum(np.abs(p[:, 2]) - d[1] / 2, 0.0))
+    return np.maximum(np.linalg.norm(p, axis=1) - d[0], 0.0)

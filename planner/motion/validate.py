@@ -165,13 +165,13 @@ def _clearances(world, t, Q, moving, scan_times, scan_q, dwell: float, n_clearan
     ``n_clearance`` samples spread over the motions plus the ``extra_rest`` stops (approach points, home)."""
     pick_scan = np.unique(np.linspace(0, len(scan_q) - 1, min(n_clearance, len(scan_q))).astype(int)) \
         if len(scan_q) else np.zeros(0, int)
-    scan_cl = min((world.object_clearance(scan_q[i]) for i in pick_scan), default=np.inf)
+    scan_cl = world.min_object_clearance(scan_q[pick_scan])
     in_scan = np.zeros(len(t), bool)
     for ts in scan_times:
         in_scan |= (t >= ts - 1e-9) & (t <= ts + dwell + 1e-9)
     motion_idx = np.flatnonzero(moving & ~in_scan)
     pick = motion_idx[np.linspace(0, len(motion_idx) - 1, min(n_clearance, len(motion_idx))).astype(int)] \
         if len(motion_idx) else np.zeros(0, int)
-    stops = [] if extra_rest is None else list(np.asarray(extra_rest, float))
-    motion_cl = min((world.object_clearance(q) for q in [*Q[pick], *stops]), default=np.inf)
+    stops = np.zeros((0, Q.shape[1])) if extra_rest is None else np.asarray(extra_rest, float).reshape(-1, Q.shape[1])
+    motion_cl = world.min_object_clearance(np.vstack([Q[pick], stops]))
     return motion_cl, scan_cl

@@ -7,7 +7,7 @@ from scipy.spatial.transform import Rotation
 import robots
 from planner.motion.collision import CollisionWorld
 from planner.motion.kinematics import ProbeKinematics
-from planner.motion.obb import half_extents, separated
+from planner.motion.obb import half_extents, point_distance, separated
 from robots.tool import Shape
 
 
@@ -109,3 +109,35 @@ def test_probe_kernel_matches_pinocchio(cell):
         assert s == pytest.approx(np.linalg.norm(v), rel=1e-10)
     np.testing.assert_allclose(kin.speeds(Q, dQ), S)
     np.testing.assert_allclose(kin.points(Q), P)
+
+
+@pytest.mark.parametrize("kind,dims", [("box", (0.03, 0.05, 0.08)), ("cylinder", (0.02, 0.06)), ("sphere", (0.03,))])
+def test_point_distance_equals_fcl(kind, dims):
+    """Distance from a placed primitive to points: FCL's distance to a point-sized sphere, 0 inside."""
+    rng = np.random.default_rng(2)
+    H = _poses(rng, 1)[0]
+    shape = Shape(kind, kind, dims, np.eye(4))
+    P = H[:3, 3] + rng.uniform(-0.08, 0.08, (200, 3))
+    d = point_distance(shape, H, P)
+    body = _fcl(kind, dims, H)
+    for p, di in zip(P, d):
+        dot = fcl.CollisionObject(fcl.Sphere(1e-9), fcl.Transform(p))
+        ref = fcl.distance(body, dot, fcl.DistanceRequest(), fcl.DistanceResult())
+        assert di == pytest.approx(max(ref + 1e-9, 0.0), abs=2e-6)
+    assert (d == 0).any() and (d > 0.01).any()
+
+
+def test_min_object_clearance_equals_the_minimum_over_configurations(cell):
+    """The pruned minimum over configurations is exactly the smallest single-configuration clearance."""
+    import trimesh
+
+    r = cell.robot
+    m = trimesh.creation.icosphere(3, 0.05)
+    m.apply_translation(np.asarray(cell.object_site) + [0, 0, 0.05])
+    world = CollisionWorld(r, cell.tool, object_mesh=m, table_z=cell.table_z)
+    rng = np.random.default_rng(4)
+    q0 = np.array([0.0, 0.5, 0.3, 0.0, 0.8, 0.0])
+    Q = np.clip(q0 + rng.normal(0, 0.15, (25, 6)), r.q_min, r.q_max)
+    each = [world.object_clearance(q) for q in Q]
+    assert world.min_object_clearance(Q) == min(each)
+    assert world.min_object_clearance(Q[:0]) == np.inf

@@ -7,7 +7,6 @@ import pytest
 import trimesh
 
 import robots
-from planner.coverage.resolution import MAX_DEVIATION, cluster_vertices, planning_mesh, target_faces
 
 from .fault_helpers import run_cli
 
@@ -39,6 +38,8 @@ def fine_cap(tmp_path_factory):
 
 
 def test_vertex_clustering_keeps_the_outline_and_the_surface():
+    from planner.coverage.resolution import cluster_vertices
+
     m = sphere_cap_grid(50_000, 0.004)
     c = cluster_vertices(m, 0.00025)
     assert len(c.faces) < len(m.faces) / 10
@@ -50,6 +51,8 @@ def test_vertex_clustering_keeps_the_outline_and_the_surface():
 
 
 def test_planning_mesh_of_a_fine_cap_is_within_the_bound_of_the_true_sphere(fine_cap):
+    from planner.coverage.resolution import MAX_DEVIATION, planning_mesh, target_faces
+
     _, m = fine_cap
     out, fig = planning_mesh(m, fov=0.010, max_faces=100_000)
     assert fig["decimated"] and fig["method"] == "vertex clustering + quadric"
@@ -68,6 +71,8 @@ def test_check_decimates_a_fine_mesh_and_announces_every_stage(fine_cap, monkeyp
     assert code == 0, err
     first = out.splitlines()[0]
     assert first.startswith(f"mesh decimated from {len(m.faces):,} to ") and "max deviation" in first, out
+    from planner.coverage.resolution import MAX_DEVIATION
+
     assert "under the OCT's axial resolution" in first or f"under the {1e6 * MAX_DEVIATION:.0f} um" in first
     stages = [ln for ln in err.splitlines() if ln.startswith("[")]
     assert [s.split("]")[0] for s in stages] == ["[1/4", "[2/4", "[3/4", "[4/4"], err
@@ -81,6 +86,8 @@ def test_json_says_what_was_decimated_and_a_too_large_surface_is_refused_with_th
     m.export(path)
     code, out, err = run_cli("check", path, "--max-faces", "5000", "--json")
     assert code == 0, err
+    from planner.coverage.resolution import MAX_DEVIATION, target_faces
+
     res = json.loads(out)["mesh"]
     assert res["decimated"] and res["faces_in"] == len(m.faces) and res["faces"] <= 1.05 * target_faces(m, 0.010)
     assert res["max_deviation_m"] <= MAX_DEVIATION

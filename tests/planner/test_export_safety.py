@@ -74,10 +74,15 @@ def test_allow_infeasible_exports_it_with_the_verdict_and_the_cell_signals(strip
 
 
 def test_a_calibration_without_H_og_is_refused_not_replaced_by_the_nominal_one(strip, capsys):
-    mesh, d = strip
+    from robots import H_CG_PAPER
+    from sim.datasets import write_phantom_mesh
+
+    _, d = strip
+    mesh = write_phantom_mesh(d / "sphere.ply", "sphere")  # a 6 mm cap of it plans: only the calibration can stop it
     cal = d / "cam_only.json"
-    cal.write_text(json.dumps({"schema": "oct6d.calibration/1", "H_cg": np.eye(4).tolist(), "H_og": None}))
-    rc = main(["plan", str(mesh), "--calib", str(cal), "--out", str(d / "cal_out")])
+    cal.write_text(json.dumps({"schema": "oct6d.calibration/1", "H_cg": H_CG_PAPER.tolist(), "H_og": None}))
+    rc = main(["plan", str(mesh), "--calib", str(cal), "--out", str(d / "cal_out"), "--roi-center", "350mm,0mm,100mm",
+               "--roi-radius", "6mm"])
     err = capsys.readouterr().err
     assert rc == 2 and "H_og" in err
     assert not (d / "cal_out").exists()

@@ -3,14 +3,18 @@
 Limits: joint velocity ``speed_scale * v_max`` and acceleration ``speed_scale**2 * a_max``
 (a speed scale slows the motion down uniformly in time, so accelerations scale with its square),
 optionally a Cartesian speed limit (m/s) on the probe point (the OCT frame origin) wherever the probe
-is near the tissue (``near``; plan_coverage: nearest object-mesh vertex within ``near_tissue`` = 30 mm).
+is near the tissue (``near``; plan_coverage: nearest object-mesh vertex within ``near_tissue`` = 30 mm),
+imposed on the grid intervals that touch the near zone (:func:`near_grid`).
 
 toppra solves on a grid of path points; we then interpolate the grid (t_i, q(s_i)) with a cubic
 spline that is at rest at both ends. Between grid points toppra's solution, and more so the spline,
 can exceed the limits, so every timed segment is checked — joint velocity and acceleration exactly
 (the peaks of each cubic piece), the probe speed sampled every ``check_dt`` (1 ms) — and, when any
 limit is exceeded, the segment is slowed by the smallest uniform time scaling that brings it inside
-(velocity / ratio, acceleration / ratio**2), with 0.1 % headroom, and checked again.
+(velocity / ratio, acceleration / ratio**2), with 0.1 % headroom, and checked again. The probe speed is
+also taken where the motion crosses the near zone's edge (located by bisection between samples): the
+speed often peaks there, and a sampled maximum alone would jump with the samples' phase, so that inputs
+moved by nanometres would time differently.
 """
 from __future__ import annotations
 
@@ -29,6 +33,8 @@ if TYPE_CHECKING:
     from robots.typing import ArrayLike
 
 CHECK_DT = 0.001
+#: bisections locating where a timed segment enters or leaves the near-tissue zone between two check samples
+EDGE_BISECTIONS = 24
 HEADROOM = 1.001
 #: Default probe speed limit near tissue (m/s) and the distance (m) from the mesh within which it applies:
 #: the OCT origin moves at most 50 mm/s within 30 mm of the tissue (surgical-robot practice).
@@ -98,6 +104,21 @@ def _path(waypoints):
     return ta.SplineInterpolator(ss, W, bc_type="natural"), W
 
 
+def _edge_speeds(traj: JointTrajectory, jac, near, t: np.ndarray, inside: np.ndarray) -> np.ndarray:
+    """Probe speeds (m/s) where the trajectory crosses the near zone's edge, each crossing between two samples
+    ``t`` located by bisection to within 2**-EDGE_BISECTIONS of their spacing, taken on its inside end."""
+    k = np.flatnonzero(inside[:-1] != inside[1:])
+    if not k.size:
+        return np.zeros(0)
+    lo, hi, lo_in = t[k].copy(), t[k + 1].copy(), inside[k]
+    for _ in range(EDGE_BISECTIONS):
+        mid = 0.5 * (lo + hi)
+        same = near(traj(mid)) == lo_in
+        lo, hi = np.where(same, mid, lo), np.where(same, hi, mid)
+    at = np.where(lo_in, lo, hi)
+    return probe_speeds(jac, traj(at), traj(at, 1))
+
+
 def _dense_ratio(traj: JointTrajectory, lim: Limits, jac, dt: float, near=None) -> float:
     t = np.arange(0.0, traj.duration + dt, dt)
     t[-1] = min(t[-1], traj.duration)
@@ -105,12 +126,29 @@ def _dense_ratio(traj: JointTrajectory, lim: Limits, jac, dt: float, near=None) 
     r = max(np.max(peak_abs(traj, 1) / lim.v), np.sqrt(np.max(peak_abs(traj, 2) / lim.a)))
     if lim.cartesian_speed is not None and jac is not None:
         q, dq = traj(t), traj(t, 1)
+        edge = np.zeros(0)
         if near is not None:
             keep = near(q)
+            edge = _edge_speeds(traj, jac, near, t, keep)
             q, dq = q[keep], dq[keep]
-        speed = float(np.max(probe_speeds(jac, q, dq), initial=0.0))
+        speed = float(max(np.max(probe_speeds(jac, q, dq), initial=0.0), np.max(edge, initial=0.0)))
         r = max(r, speed / lim.cartesian_speed)
     return float(r)
+
+
+def near_grid(mask: np.ndarray) -> np.ndarray:
+    """The grid points where the probe speed limit applies: those near the tissue and their neighbours.
+
+    toppra bounds the speed at grid points only; between a free point and a limited one the speed would
+    run between the two bounds, so the probe could enter the near zone (anywhere in that interval) above
+    the limit, by an amount that depends on where the zone's edge falls between samples: the dense check
+    then slows the whole segment by a factor that jumps with nanometre changes of the input. Limiting
+    the whole interval keeps the speed inside the zone at the limit, and the timing continuous."""
+    m = np.asarray(mask, bool)
+    out = m.copy()
+    out[1:] |= m[:-1]
+    out[:-1] |= m[1:]
+    return out
 
 
 def time_path(waypoints: ArrayLike, lim: Limits, jac: ProbeKinematics | None = None, check_dt: float = CHECK_DT, max_rescale: int = 8, near: Callable[[np.ndarray], np.ndarray] | None = None
@@ -137,7 +175,7 @@ def time_path(waypoints: ArrayLike, lim: Limits, jac: ProbeKinematics | None = N
         rate = probe_speeds(jac, qs, dqs)  # m per unit s
         sd_cart = lim.cartesian_speed / np.maximum(rate, 1e-9)
         if near is not None:
-            sd_cart = np.where(near(qs), sd_cart, np.inf)
+            sd_cart = np.where(near_grid(near(qs)), sd_cart, np.inf)
         with np.errstate(invalid="ignore"):
             vgrid = np.minimum(lim.v[None, :], np.nan_to_num(np.abs(dqs) * sd_cart[:, None], nan=np.inf) + 1e-9)
 

@@ -16,6 +16,9 @@ Determinism: the same query gives the same path, in any process and after any ot
 * Each OMPL query seeds OMPL's seed generator with :func:`query_seed` (a hash of the two configurations,
   the motion resolution and the plan seed) before any OMPL object is made; every random number generator of
   the query (planner, state sampler, nearest-neighbour structure, simplifier) is created after it.
+* The query is made between the two configurations rounded to OMPL_QUANTUM (0.01 rad, when the rounded
+  ones are valid; :func:`_snapped`), so configurations that differ by noise far below it (IK on a mesh
+  moved by nanometres) give the same path, not merely the same seed.
 * Planning stops after a fixed amount of work, ``max_checks`` state validity checks (an OMPL
   PlannerTerminationCondition counting them), never after a wall-clock time. ``time_cap`` (s) is only a
   safety limit: a query that reaches it before its work budget fails with a reason saying so, so a slow
@@ -124,6 +127,8 @@ def _quiet_ompl():
 #: joint values are hashed in these steps (rad), so that noise far below them (IK on a mesh moved by a few
 #: nanometres) gives the same seed
 SEED_QUANTUM = 1e-6
+#: OMPL plans between the two configurations rounded to this step (rad); see :func:`_snapped`
+OMPL_QUANTUM = 0.01
 
 
 def query_seed(qa: ArrayLike, qb: ArrayLike, resolution: float, seed: int) -> int:
@@ -221,6 +226,18 @@ def _ompl_path(world, qa, qb, budget: _Budget, resolution, seed, step):
     return out, text
 
 
+def _snapped(world, q: np.ndarray) -> np.ndarray:
+    """``q`` rounded to OMPL_QUANTUM when that configuration is valid too, else ``q`` itself.
+
+    RRTConnect and its shortcutting are chaotic in their inputs: start and goal moved by a few microradians
+    (IK on a mesh moved by nanometres) give another path, with the same seed, and another cycle time. The
+    query is made on rounded ends, so such inputs give the same query, seed and path; the exact ends then
+    replace the rounded ones and every edge is certified (or repaired) as always. An input within its
+    noise of a rounding boundary can still flip (for 3 urad of noise about one query in a hundred)."""
+    r = np.round(q / OMPL_QUANTUM) * OMPL_QUANTUM
+    return r if world.is_valid(r) else q
+
+
 def _no_path(budget: _Budget, status: str) -> str:
     if budget.capped:
         return (f"OMPL stopped at its wall-clock safety cap of {budget.time_cap:.3g} s after {budget.checks} of "
@@ -259,7 +276,7 @@ def plan_transition(world: CollisionWorld, qa: ArrayLike, qb: ArrayLike, max_che
     if ok:
         return Transition(np.array([qa, qb]), "straight", True, time.perf_counter() - t0)
     budget = _Budget(int(max_checks), float(time_cap))
-    way, status = _ompl_path(world, qa, qb, budget, ompl_resolution, seed, ompl_range)
+    way, status = _ompl_path(world, _snapped(world, qa), _snapped(world, qb), budget, ompl_resolution, seed, ompl_range)
     if way is None:
         return Transition(np.array([qa, qb]), "ompl", False, time.perf_counter() - t0,
                           _no_path(budget, status))

@@ -1,5 +1,6 @@
-"""Patch layouts are stable under input noise far below the OCT's resolution: a sphere cap whose vertices
-move by at most 15 nm (float32 rounding of a mesh file does this) gives the same patches and coverage."""
+"""Plans are stable under input noise far below the OCT's resolution: a sphere cap whose vertices move by at
+most 15 nm (float32 rounding of a mesh file does this) gives the same patches and coverage; configurations
+moved by microradians (what IK does on such a mesh) give the same OMPL transition and the same timing."""
 import numpy as np
 import pytest
 import trimesh
@@ -45,3 +46,59 @@ def test_patches_survive_15nm_vertex_noise(sphere, layout, half_angle, seeds):
         assert abs(ps.report.coverage - ref.report.coverage) <= 1e-3
         d, _ = cKDTree(c_ref).query(np.array([p.center for p in ps.patches]))
         assert d.max() < 1e-6, f"patch centres moved by up to {d.max() * 1e3:.3f} mm"
+
+
+def _approach_beside(sphere_obj, robot, tool, polar=0.5236, height=0.02):
+    """Joints (rad) of the beam pointing at the sphere's centre from ``height`` (m) above its surface, ``polar``
+    (rad) from its top towards +x."""
+    from robots.transforms import make_pose
+
+    n = np.array([np.sin(polar), 0.0, np.cos(polar)])
+    x = np.cross([0.0, 1.0, 0.0], -n)
+    x /= np.linalg.norm(x)
+    H = make_pose(np.column_stack([x, np.cross(-n, x), -n]), sphere_obj.sphere[0] + (R + height) * n)
+    res = robot.ik(H, tool=tool, seed=np.array([0.0, 0.3, 0.2, 0.0, 0.9, 0.0]))
+    assert res.ok
+    return res.solutions[0]
+
+
+def test_near_tissue_timing_is_continuous_under_microradian_noise():
+    """A move from above the tissue out of the near-tissue zone, its start moved by up to 0.5 urad (what IK on
+    a mesh moved by 15 nm does): the timed duration moves by no more than 1e-5 of itself (the speed limit
+    zone's edge falling between two toppra grid points or between two check samples made it jump by ~1 %)."""
+    import robots
+    from planner import api
+    from planner.motion.timing import time_path
+    from planner.settings import CollisionSettings, MotionLimits, TimingSettings
+    from robots.cell import DEFAULT_HOME
+
+    obj = sphere_phantom(R, subdivisions=3)
+    s = api.setup(obj.mesh, "6d", robots.default_cell(), None, MotionLimits(), TimingSettings())
+    world = api.build_world(obj.mesh, s, CollisionSettings(), 0)
+    near = api.near_tissue(world, s.robot, s.tool.H_og, 0.03)
+    lim = api.timing_limits(s.lim)
+    q0, home = _approach_beside(obj, s.robot, s.tool), np.asarray(DEFAULT_HOME, float)
+    assert near(np.array([q0]))[0] and not near(np.array([home]))[0]  # the move leaves the zone
+    rng = np.random.default_rng(0)
+    T = [time_path([q0 + rng.uniform(-5e-7, 5e-7, 6) * (k > 0), home], lim, s.jac, near=near)[0].duration
+         for k in range(6)]
+    assert np.ptp(T) <= 1e-5 * T[0], f"durations {np.round(T, 6)} s"
+
+
+def test_ompl_transition_is_the_same_under_microradian_noise():
+    """A transition that needs OMPL, its ends moved by up to 3 urad: the same path through the same waypoints."""
+    from planner.motion.transitions import plan_transition
+
+    from .test_transition_determinism import QA, QB, post_world
+
+    world = post_world()
+    ref = plan_transition(world, np.array(QA), np.array(QB), seed=3)
+    assert ref.ok and ref.method == "ompl" and len(ref.waypoints) > 2
+    rng = np.random.default_rng(1)
+    for _ in range(3):
+        qa, qb = (np.array(q) + rng.uniform(-3e-6, 3e-6, 6) for q in (QA, QB))
+        tr = plan_transition(world, qa, qb, seed=3)
+        assert tr.ok and np.array_equal(tr.waypoints[0], qa) and np.array_equal(tr.waypoints[-1], qb)
+        assert len(tr.waypoints) == len(ref.waypoints)
+        assert np.abs(tr.waypoints[1:-1] - ref.waypoints[1:-1]).max() <= 1e-5
+

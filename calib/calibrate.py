@@ -241,3 +241,17 @@ def arm_from_calibrations(ds: Dataset, cam: CameraCalibration, octc: OctCalibrat
                      [octc.targets[i].observed_points for i in octc.used])
     return identify_arm(robots.load_robot(ds.robot), views, cam.result.H, octc.result.H, cam.result.H_board_rw,
                         allow_unidentified=allow_unidentified, fit_weak=fit_weak)
+
+
+def arm_calibration_dict(ds: Dataset, cam: CameraCalibration, octc: OctCalibration, arm: ArmCalibration) -> dict:
+    """The calibration document of an identified arm: the joint solve's H_cg, H_og and board pose (with the
+    hand-eye solves' uncertainty and residuals) and the ``kinematics`` section that
+    ``robots.load_robot(name, calibration=...)`` applies."""
+    from dataclasses import replace
+
+    from .io import calibration_dict
+
+    board = _board(ds, None)
+    return calibration_dict(ds.id, board, H_cg=replace(cam.result, H=arm.H_cg, H_board_rw=arm.H_board_rw),
+                            H_og=replace(octc.result, H=arm.H_og, H_board_rw=arm.H_board_rw),
+                            extra={"kinematics": arm.to_dict()})

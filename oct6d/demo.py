@@ -36,12 +36,13 @@ from .demo_scan import (
     tissue_stage,
     write_json,
 )
-from .demo_world import World
+from .demo_world import ArmModel, ArmModels, World
 
 if TYPE_CHECKING:
+    from robots.cell import Cell
     from robots.typing import PathLike
 
-SUMMARY_SCHEMA = "oct6d.demo_summary/1"
+SUMMARY_SCHEMA = "oct6d.demo_summary/2"
 
 
 @dataclass(frozen=True)
@@ -155,6 +156,19 @@ class DemoResults:
                 "outputs": self.outputs(out)}
 
 
+def arm_models(cell: Cell, cal: CalibrationStageResult) -> ArmModels:
+    """The cell's arm before identification (its nominal model, the hand-eye calibration file) and after (the
+    model ``robots.load_robot(name, calibration=...)`` loads from the identified calibration file)."""
+    import robots
+
+    ia = cal.identified_arm
+    assert ia is not None  # calibration_stage always identifies the arm
+    nominal = ArmModel("nominal", cell.robot, robots.Tool.from_calibration(cal.files.calibration_json), cal.H_board_rw)
+    identified = ArmModel("identified", robots.load_robot(cell.robot.name, calibration=ia.calibration_json),
+                          robots.Tool.from_calibration(ia.calibration_json), ia.H_board_rw)
+    return ArmModels(nominal, identified, cal.H_board_rw_true)
+
+
 def run_stages(cfg: DemoConfig, out: Path, log: Callable[..., None] = print) -> DemoResults:
     """The demo's stages in order (calibration twice, sphere, the paper's protocols, tissue), each writing its
     files under its own folder of ``out``."""
@@ -171,22 +185,21 @@ def run_stages(cfg: DemoConfig, out: Path, log: Callable[..., None] = print) -> 
     with _timed(times, "calibration_calibrated_arm_s"):
         cal_alt = calibration_stage(make_world(cfg.world_seed, CALIBRATED_KINEMATICS), cfg.calib,
                                     out / "calibration_calibrated_arm", log=log, accuracy=False)
-    H_og_est = np.asarray(cal.H_og, float)
-    tool_est = robots.Tool.from_calibration(cal.files.calibration_json)
+    arms = arm_models(cell, cal)
 
-    log("[2-3/4] sphere: plan 6D and 3D-translation scans, RAPID, feasibility, acquire, stitch")
+    log("[2-3/4] sphere: plan 6D and 3D-translation scans on the identified arm, RAPID, feasibility, acquire, stitch")
     with _timed(times, "sphere_s"):
-        sph = sphere_stage(cell, tool_est, world, H_og_est, cfg.scan, out / "sphere", log=log)
+        sph = sphere_stage(cell, arms, world, cfg.scan, out / "sphere", log=log)
     log("[3/4] sphere: the paper's own protocols (6D rings, 3D-translation line and plus), both methods")
     spec = _spec(cfg.scan, cfg.scan.protocol_shape)
     with _timed(times, "paper_protocol_s"):
-        proto = sphere_protocol_stage(cell, world, H_og_est, spec, out / "paper_protocol", cfg.scan.seed + 40,
+        proto = sphere_protocol_stage(cell, world, arms, spec, out / "paper_protocol", cfg.scan.seed + 40,
                                       log=log, keep_volumes=cfg.scan.keep_volumes)
-        real = realistic_stage(cell, world, H_og_est, spec, out / "paper_protocol_realistic", cfg.scan.seed + 50,
+        real = realistic_stage(cell, world, arms, spec, out / "paper_protocol_realistic", cfg.scan.seed + 50,
                                log=log, keep_volumes=cfg.scan.keep_volumes)
     log("[4/4] tissue phantom: 6D vs 3D-translation coverage and completeness")
     with _timed(times, "tissue_s"):
-        tis = tissue_stage(cell, tool_est, world, H_og_est, cfg.scan, out / "tissue", log=log)
+        tis = tissue_stage(cell, arms, world, cfg.scan, out / "tissue", log=log)
     times.total_s = time.perf_counter() - t0
     return DemoResults(cfg, world, cal, cal_alt, sph, proto, real, tis, times)
 
@@ -239,104 +252,131 @@ def _mm(x) -> str:
     return "n/a" if x is None else f"{1000 * float(x):.3f}"
 
 
-def _calib_rows(c: dict) -> list[tuple[str, str, str]]:
-    rep_cg, rep_og = c["repeatability"]["H_cg"], c["repeatability"]["H_og"]
-    rows = [
-        ("H_cg error vs truth (mm / deg)", "-",
-         f"{_mm(c['error']['H_cg']['translation_m'])} / {c['error']['H_cg']['rotation_deg']:.3f}"),
-        ("H_og error vs truth (mm / deg)", "-",
-         f"{_mm(c['error']['H_og']['translation_m'])} / {c['error']['H_og']['rotation_deg']:.3f}"),
-        (f"H_cg repeatability, max sd over {rep_cg['n']} runs (mm / deg)", "0.40 / 0.13",
-         f"{_mm(max(rep_cg['sd_xyz_m']))} / {np.rad2deg(max(rep_cg['sd_rpy_rad'])):.3f}"),
-        (f"H_og repeatability, max sd over {rep_og['n']} runs (mm / deg)", "0.22 / 0.24",
-         f"{_mm(max(rep_og['sd_xyz_m']))} / {np.rad2deg(rep_og['rot_sd_rad']):.3f}"),
-        ("cross-modal error, eq. 1 (mm)", "0.36 +- 0.25",
-         f"{_mm(c['cross_modal']['mean_m'])} +- {_mm(c['cross_modal']['sd_m'])}"),
-        ("OpenCV best single method vs refined, H_og residual (mm)", "-",
-         f"{c['best_opencv_method']} {_mm(c['best_opencv_residual_m'])} vs {_mm(c['refined_residual_m'])}"),
-    ]
-    k = c.get("kinematics")
-    if k:
-        rows.append((f"OCT at {k['n_held_out']} held-out poses, board frame: nominal arm -> identified (mm RMS)", "-",
-                     f"{_mm(k['held_out_before_m'])} -> {_mm(k['held_out_after_m'])}"))
+Row = tuple[str, str, str, str, str]
+
+
+def _err(e: dict) -> str:
+    return f"{_mm(e['translation_m'])} / {e['rotation_deg']:.3f}"
+
+
+def _calib_rows(c: dict, alt: dict) -> list[Row]:
+    """Calibration rows: (figure, paper, nominal arm, identified arm, calibrated arm); c : the uncalibrated arm's
+    section, alt : the calibrated arm's."""
+    ia = c["identified_arm"]["error"]
+    rows: list[Row] = [
+        (f"{label} error vs truth (mm / deg)", "-", _err(c["error"][k]), _err(ia[k]), _err(alt["error"][k]))
+        for k, label in (("H_cg", "H_cg"), ("H_og", "H_og"), ("camera_to_oct", "camera -> OCT (H_cg^-1 H_og)"))]
+    def rep(s, k):
+        r = s["repeatability"][k]
+        rot = max(r["sd_rpy_rad"]) if k == "H_cg" else r["rot_sd_rad"]
+        return f"{_mm(max(r['sd_xyz_m']))} / {np.rad2deg(rot):.3f}"
+
+    for k, paper in (("H_cg", "0.40 / 0.13"), ("H_og", "0.22 / 0.24")):
+        rows.append((f"{k} repeatability, max sd over {c['repeatability'][k]['n']} runs (mm / deg)", paper,
+                     rep(c, k), "", rep(alt, k)))
+
+    def cm(s):
+        return f"{_mm(s['cross_modal']['mean_m'])} +- {_mm(s['cross_modal']['sd_m'])}"
+
+    def best(s):
+        return f"{s['best_opencv_method']} {_mm(s['best_opencv_residual_m'])} vs {_mm(s['refined_residual_m'])}"
+
+    rows += [("cross-modal error, eq. 1 (mm)", "0.36 +- 0.25", cm(c), "", cm(alt)),
+             ("OpenCV best single method vs refined, H_og residual (mm)", "-", best(c), "", best(alt))]
+    k, ka = c["kinematics"], alt["kinematics"]
+    rows.append((f"OCT at {k['n_held_out']} held-out poses, board frame (mm RMS)", "-", _mm(k["held_out_before_m"]),
+                 _mm(k["held_out_after_m"]),
+                 f"{_mm(ka['held_out_before_m'])} (identified: {_mm(ka['held_out_after_m'])})"))
     return rows
 
 
-def results_table(s: dict) -> list[tuple[str, str, str, str]]:
-    """(figure, paper, ours, ours with a calibrated arm) rows; the last is "" where not run."""
-    c, sp, ti = s["calibration"], s["sphere"], s["tissue"]
-    alt = dict((r[0], r[2]) for r in _calib_rows(s["calibration_calibrated_arm"]))
-    rows = [(a, b, v, alt.get(a, "")) for a, b, v in _calib_rows(c)]
-    rows += [
-        ("error plateau reached at (OCT volumes)", "~25", str(c["plateau_volumes"]), ""),
-        ("held-out markers, max mean error (mm)", "0.53 +- 0.13",
-         f"{_mm(c['held_out']['max_mean_m'])} +- {_mm(c['held_out']['sd_at_max_m'])}", ""),
-    ]
-    rows3 = []
+def _scan_rows(sp: dict, ti: dict) -> list[Row]:
+    """Rows of the planned sphere and tissue scans (identified arm; nominal arm where evaluated)."""
+    rows: list[Row] = []
     for k, name in (("6d", "6D"), ("translation", "3D-transl.")):
-        st = sp[k]["stitch"]["sphere"]
-        rows3.append((f"sphere {name}: scan poses / ROI coverage planned", "35 / -" if k == "6d" else "5 / -",
-                     f"{sp[k]['patches_planned']} / {100 * (sp[k]['roi_coverage'] or 0):.1f} %"))
-        rows3.append((f"sphere {name}: deviation from fitted sphere (mm)", "0.13 +- 0.12" if k == "6d" else "-",
-                     f"{_mm(st['deviation_mean_m'])} +- {_mm(st['deviation_sd_m'])}"))
-        rows3.append((f"sphere {name}: radius error (mm)", "0.35" if k == "6d" else "8.26",
+        st, nom = sp[k]["stitch"]["sphere"], sp[k]["nominal_arm"]
+        rows.append((f"sphere {name}: scan poses / ROI coverage planned", "35 / -" if k == "6d" else "5 / -", "",
+                     f"{sp[k]['patches_planned']} / {100 * (sp[k]['roi_coverage'] or 0):.1f} %", ""))
+        rows.append((f"sphere {name}: deviation from fitted sphere (mm)", "0.13 +- 0.12" if k == "6d" else "-",
+                     "" if nom is None else f"{_mm(nom['deviation_mean_m'])} +- {_mm(nom['deviation_sd_m'])}",
+                     f"{_mm(st['deviation_mean_m'])} +- {_mm(st['deviation_sd_m'])}", ""))
+        rows.append((f"sphere {name}: radius error (mm)", "0.35" if k == "6d" else "8.26",
+                     "" if nom is None else _mm(nom["radius_error_m"]),
                      f"{_mm(st['radius_error_m'])} (paper's plain-max detector: "
-                     f"{_mm(sp[k]['plain_max']['radius_error_m'])})"))
+                     f"{_mm(sp[k]['plain_max']['radius_error_m'])})", ""))
     for k, name in (("6d", "6D"), ("translation", "3D-transl.")):
         t = ti[k]
-        rows3.append((f"tissue {name}: scan poses / ROI coverage planned", "65 / -" if k == "6d" else "32 / -",
-                     f"{t['patches_planned']} / {100 * (t['roi_coverage'] or 0):.1f} %"))
-        cp = t["completeness"]
-        rows3.append((f"tissue {name}: surface completeness / shape error (mm)", "qualitative (Fig. 5)",
-                      f"{100 * cp['completeness']:.1f} % / {_mm(cp['error_mean_m'])}"))
-        rows3.append((f"tissue {name}: absolute placement error (mm)", "-", _mm(cp["absolute_error_mean_m"])))
-    rows3 += _protocol_rows(s["paper_protocol"], ti["paper_counts"])
+        cp, pl = t["completeness"], t["placement"]
+        rows.append((f"tissue {name}: scan poses / ROI coverage planned", "65 / -" if k == "6d" else "32 / -", "",
+                     f"{t['patches_planned']} / {100 * (t['roi_coverage'] or 0):.1f} %", ""))
+        rows.append((f"tissue {name}: surface completeness / shape error (mm)", "qualitative (Fig. 5)", "",
+                     f"{100 * cp['completeness']:.1f} % / {_mm(cp['error_mean_m'])}", ""))
+        for key, label in (("absolute_m", "absolute placement error, RW"),
+                           ("board_frame_m", "placement error relative to the board")):
+            rows.append((f"tissue {name}: {label} (mm)", "-", _mm(pl["nominal_arm"][key]),
+                         _mm(pl["identified_arm"][key]), ""))
+    return rows
+
+
+def results_table(s: dict) -> list[Row]:
+    """(figure, paper, ours on the nominal arm model, ours on the identified arm model, ours on an arm of calibrated
+    kinematics) rows; "" where not run."""
+    c, sp, ti = s["calibration"], s["sphere"], s["tissue"]
+    rows = _calib_rows(c, s["calibration_calibrated_arm"])
+    rows += [
+        ("error plateau reached at (OCT volumes)", "~25", str(c["plateau_volumes"]), "", ""),
+        ("held-out markers, max mean error (mm)", "0.53 +- 0.13",
+         f"{_mm(c['held_out']['max_mean_m'])} +- {_mm(c['held_out']['sd_at_max_m'])}", "", ""),
+    ]
+    rows += _scan_rows(sp, ti)
+    rows += _protocol_rows(s["paper_protocol"], ti["paper_counts"])
     rr = s["paper_protocol_realistic"]["sixd"]
-    rows3.append(("paper protocol, 6D rings, styrofoam relief + spectral-domain OCT: deviation / radius error, "
-                  "paper's method (mm)", "0.13 +- 0.12 / 0.35",
-                  f"{rr['paper_method']['deviation_mean_mm']:.3f} +- {rr['paper_method']['deviation_sd_mm']:.3f} / "
-                  f"{rr['paper_method']['radius_error_mm']:.3f}"))
-    rows3.append(("sphere 6D plan: cycle time (s), feasible", "-",
-                  f"{sp['6d']['cycle_time_s']:.0f}, {'yes' if sp['6d']['feasible'] else 'no'}"))
-    return rows + [(a, b, v, "") for a, b, v in rows3]
+    rows.append(("paper protocol, 6D rings, styrofoam relief + spectral-domain OCT: deviation / radius error, "
+                 "paper's method (mm)", "0.13 +- 0.12 / 0.35",
+                 f"{rr['paper_method']['deviation_mean_mm']:.3f} +- {rr['paper_method']['deviation_sd_mm']:.3f} / "
+                 f"{rr['paper_method']['radius_error_mm']:.3f}", "", ""))
+    rows.append(("sphere 6D plan: cycle time (s), feasible", "-", "",
+                 f"{sp['6d']['cycle_time_s']:.0f}, {'yes' if sp['6d']['feasible'] else 'no'}", ""))
+    return rows
 
 
-def _protocol_rows(pp: dict, counts: dict) -> list[tuple[str, str, str]]:
-    """Rows of the paper's own protocols: paper's method / oct6d's method, beside the paper's figures."""
-    def both(p, key, sd=None):
-        a, b = p["paper_method"], p["oct6d"]
-        f = (lambda m: f"{m[key]:.3f}") if sd is None else (lambda m: f"{m[key]:.3f} +- {m[sd]:.3f}")
-        return f"{f(a)} / {f(b)}"
+def _protocol_rows(pp: dict, counts: dict) -> list[Row]:
+    """Rows of the paper's own protocols beside the paper's figures: the paper's method (nominal arm model) and
+    oct6d's (identified arm model) in their columns."""
+    def one(m, key, sd=None):
+        return f"{m[key]:.3f}" if sd is None else f"{m[key]:.3f} +- {m[sd]:.3f}"
 
     names = {"sixd": ("6D rings", "0.35", "0.13 +- 0.12"), "translation_line": ("3D-transl. line", "8.26", "-"),
              "translation_plus": ("3D-transl. plus", "-", "-")}
-    rows = []
+    rows: list[Row] = []
     for k, (label, r_paper, dev_paper) in names.items():
         p = pp[k]
-        rows.append((f"paper protocol, {label} ({p['volumes']} vol.): radius error, paper's / oct6d's method (mm)",
-                     r_paper, both(p, "radius_error_mm")))
-        rows.append((f"paper protocol, {label}: deviation, paper's / oct6d's method (mm)", dev_paper,
-                     both(p, "deviation_mean_mm", "deviation_sd_mm")))
+        a, b = p["paper_method"], p["oct6d"]
+        rows.append((f"paper protocol, {label} ({p['volumes']} vol.): radius error, paper's | oct6d's method (mm)",
+                     r_paper, one(a, "radius_error_mm"), one(b, "radius_error_mm"), ""))
+        rows.append((f"paper protocol, {label}: deviation, paper's | oct6d's method (mm)", dev_paper,
+                     one(a, "deviation_mean_mm", "deviation_sd_mm"), one(b, "deviation_mean_mm", "deviation_sd_mm"), ""))
         d = p["decomposition"]
-        rows.append(((f"paper protocol, {label}: off-surface A-scans / radius error without them (mm) / "
-                      "radius per mm shift of one volume"), "-",
-                     (f"{100 * d['off_surface_fraction']:.1f} % / {d['radius_error_without_them_mm']:.3f} / "
-                      f"{d['radius_per_shift']:.1f}")))
+        rows.append(((f"paper protocol, {label}: paper's method's off-surface A-scans / radius error without them "
+                      "(mm); oct6d's radius per mm shift of one volume"), "-",
+                     f"{100 * d['off_surface_fraction']:.1f} % / {d['radius_error_without_them_mm']:.3f}",
+                     f"{d['radius_per_shift']:.1f}", ""))
     for k, label in (("6d", "6D"), ("translation", "3D-transl.")):
         c = counts[k]
         paper_n = PAPER["tissue_volumes_6d" if k == "6d" else "tissue_volumes_3d"]
         label = f"tissue {label}, paper's count ({c['grid'][0]} x {c['grid'][1]} grid)"
-        rows.append((f"{label}: volumes / completeness / shape error (mm)", f"{paper_n} / qualitative",
-                     f"{c['volumes']} / {100 * c['completeness']:.1f} % / {c['error_mean_mm']:.3f}"))
+        rows.append((f"{label}: volumes / completeness / shape error (mm)", f"{paper_n} / qualitative", "",
+                     f"{c['volumes']} / {100 * c['completeness']:.1f} % / {c['error_mean_mm']:.3f}", ""))
     return rows
 
 
-HEADER = ("figure", "paper", "ours (uncalibrated arm)", "ours (calibrated arm)")
+HEADER = ("figure", "paper", "ours, nominal arm model", "ours, identified arm model",
+          "ours, arm of calibrated kinematics")
 
 
 def format_table(rows: Sequence[Sequence[object]]) -> str:
     """Plain-text table (also valid Markdown)."""
-    w = [max(len(str(r[i])) for r in [HEADER, *rows]) for i in range(4)]
+    w = [max(len(str(r[i])) for r in [HEADER, *rows]) for i in range(len(HEADER))]
 
     def line(r):
         return "| " + " | ".join(f"{str(x):<{w[i]}}" for i, x in enumerate(r)) + " |"

@@ -16,6 +16,7 @@ import numpy as np
 if TYPE_CHECKING:
     from calib.accuracy import CrossModalError, HeldOutErrors, VolumeCountCurve
     from calib.calibrate import CameraCalibration, OctCalibration
+    from calib.kinematics import ArmCalibration
     from robots.dataset import Dataset
     from robots.robot import Robot
     from robots.tool import Tool
@@ -63,16 +64,24 @@ def _spec(cfg: CalibDemoConfig):
     return replace(OctSpec(), n_y=ny, n_x=nx, n_z=nz)
 
 
+def board_pose(cfg: CalibDemoConfig) -> np.ndarray:
+    """The calibration board's TRUE pose in RW (4x4, m): on the table at the cell's object site, turned by
+    ``cfg.board_yaw``."""
+    import robots
+    from sim.phantoms import board_on_table
+
+    return board_on_table(robots.CharucoBoard(), np.asarray(robots.default_cell().object_site, float), cfg.board_yaw)
+
+
 def simulate_run(world: World, cfg: CalibDemoConfig, out: Path, seed: int, held_out: int) -> Path:
     """One calibration acquisition: camera views of the board, OCT volumes over marker 17 and
     ``held_out`` volumes over other markers."""
     import robots
     from sim.datasets import oct_calibration_poses, write_calibration_dataset
-    from sim.phantoms import board_on_table
 
     board = robots.CharucoBoard()
     site = np.asarray(robots.default_cell().object_site, float)
-    H_cw_rw = board_on_table(board, site, cfg.board_yaw)
+    H_cw_rw = board_pose(cfg)
     nominal = robots.Tool()
     robot = world.noise.nominal
     rng = np.random.default_rng(seed)
@@ -105,20 +114,17 @@ def designed_camera_views(robot: Robot, tool: Tool, H_cw_rw: ArrayLike, n: int, 
     return design.q
 
 
-def kinematics_table(world: World, ds: Dataset, cam: CameraCalibration, octc: OctCalibration, cfg: CalibDemoConfig,
-                     n_held_out: int = 12) -> KinematicsComparison:
-    """Identify the arm from run 0 (calib.kinematics) and compare the OCT position relative to the board at
-    held-out poses (not in the fit): nominal arm with the hand-eye H_og vs the identified arm (m RMS)."""
+def kinematics_table(world: World, ds: Dataset, cam: CameraCalibration, octc: OctCalibration, arm: ArmCalibration,
+                     cfg: CalibDemoConfig, n_held_out: int = 12) -> KinematicsComparison:
+    """Compare the OCT position relative to the board at held-out poses (not in the fit): nominal arm with the
+    hand-eye H_og vs the arm identified from run 0 (``arm``, calib.kinematics), m RMS."""
     import robots
-    from calib.calibrate import arm_from_calibrations
     from robots import invert
     from sim.datasets import oct_calibration_poses
-    from sim.phantoms import board_on_table
 
-    arm = arm_from_calibrations(ds, cam, octc, allow_unidentified=True, fit_weak=True)
     ident = robots.load_robot(ds.robot, calibration=arm.correction)
     board = robots.CharucoBoard()
-    B = board_on_table(board, np.asarray(robots.default_cell().object_site, float), cfg.board_yaw)
+    B = board_pose(cfg)
     rng = np.random.default_rng(77)
     Q = [q for k in range(n_held_out) for q in oct_calibration_poses(
         board, B, HELD_OUT_MARKERS[k % len(HELD_OUT_MARKERS)], 1, robots.Tool(), rng, world.noise.nominal)]
@@ -162,10 +168,20 @@ class TransformError:
 
 @dataclass(frozen=True)
 class HandEyeErrors:
-    """The errors of H_cg and H_og against the truth."""
+    """The errors of H_cg, H_og and of the camera -> OCT transform H_cg^-1 H_og against the truth. The last one
+    is what board data determine whatever the arm model (a constant flange offset shifts H_cg and H_og alike)."""
 
     H_cg: TransformError
     H_og: TransformError
+    camera_to_oct: TransformError
+
+    @classmethod
+    def of(cls, H_cg: ArrayLike, H_og: ArrayLike, tool_true: Tool) -> HandEyeErrors:
+        from robots.transforms import invert
+
+        return cls(TransformError.of(H_cg, tool_true.H_cg), TransformError.of(H_og, tool_true.H_og),
+                   TransformError.of(invert(np.asarray(H_cg, float)) @ np.asarray(H_og, float),
+                                     invert(tool_true.H_cg) @ tool_true.H_og))
 
 
 @dataclass(frozen=True)
@@ -247,11 +263,26 @@ class KinematicsComparison:
 
 
 @dataclass(frozen=True)
+class IdentifiedArm:
+    """The arm identified from run 0 (calib.kinematics, one joint camera + OCT solve): H_cg, H_og and the board
+    pose in RW (4x4, m) of that solve, their errors against the truth, and the calibration file with its
+    ``kinematics`` section. Board data fix the arm only up to a constant base and flange transform (docs/calib.md):
+    H_cg and H_og are in the flange gauge of the solve, camera_to_oct is not."""
+
+    H_cg: np.ndarray
+    H_og: np.ndarray
+    H_board_rw: np.ndarray
+    error: HandEyeErrors
+    calibration_json: str
+
+
+@dataclass(frozen=True)
 class CalibrationStageResult:
     """The calibration stage: run 0's H_cg and H_og (4x4, m) beside the simulated truth, their errors (run 0 and
     every run), the repeatability over the runs, run 0's accuracy (cross-modal error, error-vs-count curve and
     its plateau, held-out markers; m), the OpenCV methods' residuals against the refinement's (m), the frames
-    used and rejected, the files, and the arm's identification from run 0."""
+    used and rejected, the files, the board pose in RW (camera hand-eye estimate and truth) and the arm's
+    identification from run 0."""
 
     H_cg: np.ndarray
     H_og: np.ndarray
@@ -269,6 +300,9 @@ class CalibrationStageResult:
     refined_residual_m: float | None
     frames: FrameCounts
     files: CalibrationFiles
+    H_board_rw: np.ndarray
+    H_board_rw_true: np.ndarray
+    identified_arm: IdentifiedArm | None = None
     kinematics: KinematicsComparison | None = None
 
     def to_dict(self) -> dict:
@@ -281,6 +315,7 @@ def calibration_stage(world: World, cfg: CalibDemoConfig, out: Path, log: Callab
     """Calibrate ``cfg.runs`` times; report errors vs truth, repeatability, the cross-modal error and,
     with ``accuracy``, error vs number of volumes and held-out markers (run 0)."""
     import robots
+    from calib.calibrate import arm_calibration_dict, arm_from_calibrations
     from calib.io import calibration_dict, write_calibration
 
     out.mkdir(parents=True, exist_ok=True)
@@ -290,10 +325,14 @@ def calibration_stage(world: World, cfg: CalibDemoConfig, out: Path, log: Callab
     doc = calibration_dict(ds.id, board, H_cg=cam.result, H_og=octc.result)
     cal_json = write_calibration(out / "calibration.json", doc, merge=False)
     acc = _run_accuracy(cfg, board, ds, cam, octc, out, accuracy)
-    k = kinematics_table(world, ds, cam, octc, cfg)
+    arm = arm_from_calibrations(ds, cam, octc, allow_unidentified=True, fit_weak=True)
+    arm_json = write_calibration(out / "calibration_arm.json", arm_calibration_dict(ds, cam, octc, arm), merge=False)
+    k = kinematics_table(world, ds, cam, octc, arm, cfg)
     log(f"    arm identified from run 1: OCT at {k.n_held_out} held-out poses, board frame, "
         f"{1e3 * k.held_out_before_m:.3f} mm RMS (nominal arm) -> {1e3 * k.held_out_after_m:.3f} mm (identified)")
-    return replace(_calibration_summary(world, runs, acc, cal_json), kinematics=k)
+    ident = IdentifiedArm(arm.H_cg, arm.H_og, arm.H_board_rw, HandEyeErrors.of(arm.H_cg, arm.H_og, world.tool),
+                          str(arm_json))
+    return replace(_calibration_summary(world, cfg, runs, acc, cal_json), identified_arm=ident, kinematics=k)
 
 
 def _calibration_run(world, cfg: CalibDemoConfig, out: Path, r: int, accuracy: bool, board, log) -> tuple:
@@ -378,20 +417,16 @@ def _held_out(held: HeldOutErrors | None) -> HeldOut:
                    float(held.sd[k]))
 
 
-def _calibration_summary(world, runs: list, acc: _RunAccuracy, cal_json) -> CalibrationStageResult:
+def _calibration_summary(world, cfg: CalibDemoConfig, runs: list, acc: _RunAccuracy, cal_json) -> CalibrationStageResult:
     """The stage's result (run 0's estimates, errors vs truth, repeatability, accuracy, files)."""
     _, cam, octc = runs[0]
     H_cg, H_og = cam.result.H, octc.result.H
     res = octc.result
     best = min((m for m in res.method_errors if m != "refined"), key=lambda m: res.method_errors[m], default=None)
     curve, cm = acc.curve, acc.cross_modal
-
-    def errors(H_cg_est, H_og_est) -> HandEyeErrors:
-        return HandEyeErrors(TransformError.of(H_cg_est, world.tool.H_cg), TransformError.of(H_og_est, world.tool.H_og))
-
     return CalibrationStageResult(
-        H_cg, H_og, world.tool.H_cg, world.tool.H_og, error=errors(H_cg, H_og),
-        error_per_run=[errors(c.result.H, o.result.H) for _, c, o in runs],
+        H_cg, H_og, world.tool.H_cg, world.tool.H_og, error=HandEyeErrors.of(H_cg, H_og, world.tool),
+        error_per_run=[HandEyeErrors.of(c.result.H, o.result.H, world.tool) for _, c, o in runs],
         repeatability=_repeatability(runs),
         cross_modal=CrossModal(float(cm.mean), float(cm.sd), int(len(cm.errors))),
         curve=None if curve is None else ErrorCurve([int(c) for c in curve.counts], curve.mean, curve.sd),
@@ -399,4 +434,5 @@ def _calibration_summary(world, runs: list, acc: _RunAccuracy, cal_json) -> Cali
         best_opencv_method=best, best_opencv_residual_m=res.method_errors.get(best) if best else None,
         refined_residual_m=res.method_errors.get("refined"),
         frames=FrameCounts(len(cam.used), cam.rejected, len(octc.used), octc.rejected, len(octc.held_out)),
-        files=CalibrationFiles(str(cal_json), [str(f) for f in acc.figures], [str(d.path) for d, _, _ in runs]))
+        files=CalibrationFiles(str(cal_json), [str(f) for f in acc.figures], [str(d.path) for d, _, _ in runs]),
+        H_board_rw=cam.result.H_board_rw, H_board_rw_true=board_pose(cfg))

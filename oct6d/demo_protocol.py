@@ -3,10 +3,11 @@
 Sphere (r = 50 mm): the 6D protocol (35 volumes rotating about the centre, planner.protocol.sphere_rings)
 and the 3D-translation protocol (5 volumes, 10 mm steps, in a line and in a plus), each volume's axial
 position set from the surface depth detected in a first volume (the plain per-A-scan maximum, as the
-paper does). Every dataset is stitched with the recorded poses of the uncalibrated arm and the
-calibration's H_og, once with the paper's method (plain maximum, least-squares sphere) and once with
-oct6d's (validity test, robust fit). Tissue: the paper's counts (65 6D / 32 translation volumes on
-lateral grids) beside the planner's own plans. Composition only.
+paper does; the controller solves each pose on the arm's nominal model, as the paper's did). Every
+dataset is stitched from the recorded joints of the uncalibrated arm, once with the paper's method (the
+nominal arm model with the hand-eye H_og, plain maximum, least-squares sphere) and once with oct6d's (the
+identified arm model with its H_og, validity test, robust fit). Tissue: the paper's counts (65 6D / 32
+translation volumes on lateral grids, oct6d's method) beside the planner's own plans. Composition only.
 """
 from __future__ import annotations
 
@@ -28,7 +29,7 @@ if TYPE_CHECKING:
     from sim.phantoms import SceneObject
     from sim.sdoct import SdOctModel
 
-    from .demo_world import World
+    from .demo_world import ArmModel, ArmModels, World
 
 PROTOCOLS = ("sixd", "translation_line", "translation_plus")
 #: Lateral grids (nx, ny) with the paper's tissue volume counts: 65 (6D) and 32 (3D translation).
@@ -145,12 +146,13 @@ def _true_points(res, placed, dataset: Path) -> np.ndarray:
     return out
 
 
-def _decompose(paper, oct6d, placed, sphere, dataset: Path) -> Decomposition:
-    """``sphere``: the phantom (its analytic sphere and relief are the truth)."""
+def _decompose(paper, oct6d, placed_paper, placed, sphere, dataset: Path) -> Decomposition:
+    """``sphere``: the phantom (its analytic sphere and relief are the truth); ``placed_paper``, ``placed``: the
+    volumes as the paper's and oct6d's method place them."""
     from stitch.evaluate import fit_sphere, radius_sensitivity
 
     centre, radius = sphere.sphere
-    true = _true_points(paper, placed, dataset)
+    true = _true_points(paper, placed_paper, dataset)
     height = np.linalg.norm(true - np.asarray(centre), axis=1) - radius
     if sphere.relief is not None:  # the true surface is the sphere plus its relief
         height -= sphere.relief(true)
@@ -163,10 +165,11 @@ def _decompose(paper, oct6d, placed, sphere, dataset: Path) -> Decomposition:
     return Decomposition(float(off.mean()), 1e3 * err, abs(float(sens)))
 
 
-def run_protocol(name: str, phantom: SceneObject, world: World, H_og_est: np.ndarray, spec: OctSpec, out: Path, seed: int,
+def run_protocol(name: str, phantom: SceneObject, world: World, arms: ArmModels, spec: OctSpec, out: Path, seed: int,
                  keep_volumes: bool = True, model: OctSignalModel | SdOctModel | None = None) -> ProtocolResult:
     """Acquire protocol ``name`` on the TRUE tool and arm of ``world`` (image formation ``model``, None =
-    the fast intensity model), evaluate with both methods."""
+    the fast intensity model), evaluate with both methods (the paper's on ``arms.nominal``, oct6d's on
+    ``arms.identified``)."""
     from sim.datasets import write_scan_dataset
     from stitch.evaluate import OCT6D_METHOD, PAPER_METHOD, evaluate_sphere_scan
     from stitch.io import placed_volumes
@@ -175,18 +178,19 @@ def run_protocol(name: str, phantom: SceneObject, world: World, H_og_est: np.nda
     ds = write_scan_dataset(out / "dataset", phantom, list(protocol_poses(name, phantom)), spec=spec,
                             tool=world.tool, noise=world.noise, seed=seed, overwrite=True,
                             adjust=axial_adjustment(spec.depth / 2), model=model)
-    placed = placed_volumes(ds, H_og_est)
-    res = {m.name: evaluate_sphere_scan(placed, spec.shape, m) for m in (PAPER_METHOD, OCT6D_METHOD)}
+    placed_paper = placed_volumes(ds, arms.nominal.tool.H_og, robot=arms.nominal.robot)
+    placed = placed_volumes(ds, arms.identified.tool.H_og, robot=arms.identified.robot)
+    paper = evaluate_sphere_scan(placed_paper, spec.shape, PAPER_METHOD)
+    ours = evaluate_sphere_scan(placed, spec.shape, OCT6D_METHOD)
     radius = _sphere(phantom)[1]
-    result = ProtocolResult(name, len(placed),
-                            _method_result(res["paper_method"], radius, out / "surface_paper_method.ply"),
-                            _method_result(res["oct6d"], radius, out / "surface_oct6d.ply"),
-                            _decompose(res["paper_method"], res["oct6d"], placed, phantom, ds), str(ds))
+    result = ProtocolResult(name, len(placed), _method_result(paper, radius, out / "surface_paper_method.ply"),
+                            _method_result(ours, radius, out / "surface_oct6d.ply"),
+                            _decompose(paper, ours, placed_paper, placed, phantom, ds), str(ds))
     release_volumes(ds, keep_volumes)
     return result
 
 
-def sphere_protocol_stage(cell: Cell, world: World, H_og_est: np.ndarray, spec: OctSpec, out: Path, seed: int, log: Callable[[str], None] = print,
+def sphere_protocol_stage(cell: Cell, world: World, arms: ArmModels, spec: OctSpec, out: Path, seed: int, log: Callable[[str], None] = print,
                           keep_volumes: bool = True) -> dict[str, ProtocolResult]:
     """The three sphere protocols of the paper; one folder each under ``out``."""
     from sim.phantoms import sphere_phantom
@@ -195,14 +199,14 @@ def sphere_protocol_stage(cell: Cell, world: World, H_og_est: np.ndarray, spec: 
     res = {}
     for k, name in enumerate(PROTOCOLS):
         log(f"  paper protocol {name}: acquiring (axial position from the detected depth), evaluating")
-        res[name] = run_protocol(name, phantom, world, H_og_est, spec, out / name, seed + k, keep_volumes)
+        res[name] = run_protocol(name, phantom, world, arms, spec, out / name, seed + k, keep_volumes)
         r = res[name]
         log(f"    {r.volumes} volumes; radius error paper's method {r.paper_method.radius_error_mm:.3f} mm, "
             f"oct6d's {r.oct6d.radius_error_mm:.3f} mm")
     return res
 
 
-def realistic_stage(cell: Cell, world: World, H_og_est: np.ndarray, spec: OctSpec, out: Path, seed: int, log: Callable[[str], None] = print,
+def realistic_stage(cell: Cell, world: World, arms: ArmModels, spec: OctSpec, out: Path, seed: int, log: Callable[[str], None] = print,
                     keep_volumes: bool = True) -> dict[str, ProtocolResult]:
     """The 6D protocol on a real styrofoam ball (sim.phantoms.EPS_RELIEF) imaged by the spectral-domain
     simulator (sim.sdoct): where the paper's 0.13 +- 0.12 mm deviation comes from."""
@@ -211,7 +215,7 @@ def realistic_stage(cell: Cell, world: World, H_og_est: np.ndarray, spec: OctSpe
 
     phantom = sphere_phantom(0.05, site=cell.object_site, relief=EPS_RELIEF)
     log("  paper protocol sixd on a styrofoam ball (relief), spectral-domain simulator")
-    r = run_protocol("sixd", phantom, world, H_og_est, spec, out / "sixd", seed, keep_volumes, SdOctModel())
+    r = run_protocol("sixd", phantom, world, arms, spec, out / "sixd", seed, keep_volumes, SdOctModel())
     log(f"    deviation paper's method {r.paper_method.deviation_mean_mm:.3f} +- {r.paper_method.deviation_sd_mm:.3f} mm")
     return {"sixd": r}
 
@@ -232,10 +236,11 @@ class TissueProtocolResult:
     ply: str
 
 
-def tissue_protocol_stage(phantom: SceneObject, region_faces: np.ndarray, centre_xy: ArrayLike, region_size: tuple[float, float], world: World, H_og_est: np.ndarray, spec: OctSpec, out: Path,
+def tissue_protocol_stage(phantom: SceneObject, region_faces: np.ndarray, centre_xy: ArrayLike, region_size: tuple[float, float], world: World, arm: ArmModel, spec: OctSpec, out: Path,
                           seed: int, log: Callable[[str], None] = print, keep_volumes: bool = True) -> dict[str, TissueProtocolResult]:
     """The paper's tissue counts (65 6D, 32 translation volumes) on grids spanning ``region_size``
-    (x, y metres) about ``centre_xy``; evaluated with oct6d's method against the faces ``region_faces``."""
+    (x, y metres) about ``centre_xy``; placed with ``arm``, evaluated with oct6d's method against the faces
+    ``region_faces``."""
     from planner.protocol import surface_grid
     from sim.datasets import write_scan_dataset
     from stitch.completeness import surface_completeness
@@ -252,7 +257,7 @@ def tissue_protocol_stage(phantom: SceneObject, region_faces: np.ndarray, centre
         d = out / f"tissue_{strategy}"
         ds = write_scan_dataset(d / "dataset", phantom, list(poses), spec=spec, tool=world.tool, noise=world.noise,
                                 seed=seed + 20 + k, overwrite=True, adjust=axial_adjustment(spec.depth / 2))
-        placed = placed_volumes(ds, H_og_est)
+        placed = placed_volumes(ds, arm.tool.H_og, robot=arm.robot)
         pts, _ = extract_surfaces(placed, spec.shape)
         comp = surface_completeness(pts.points, mesh, region_faces, align=True)
         ply = write_ply(d / "surface.ply", pts.points)

@@ -21,11 +21,13 @@ from .demo_protocol import TissueProtocolResult, release_volumes
 if TYPE_CHECKING:
     import trimesh
 
-    from oct6d.demo_world import World
+    from oct6d.demo_world import ArmModel, ArmModels, World
     from planner.coverage.roi import Roi
     from robots.cell import Cell
     from robots.tool import Tool
     from sim.phantoms import SceneObject
+    from stitch.completeness import Completeness
+    from stitch.evaluate import SphereFit
 
 PAPER = {
     "sphere_dev_mean_mm": 0.13, "sphere_dev_sd_mm": 0.12,
@@ -100,21 +102,40 @@ class PlannedScan:
 
 
 @dataclass(frozen=True)
+class SphereFigures:
+    """A sphere fitted to stitched surface points: radius error against the true radius and the deviation from
+    the fitted sphere (mean and sd of |distance|), m."""
+
+    radius_error_m: float
+    deviation_mean_m: float
+    deviation_sd_m: float
+
+    @classmethod
+    def of(cls, fit: SphereFit, true_radius: float) -> SphereFigures:
+        return cls(fit.radius_error(true_radius), fit.mean_abs, fit.sd_abs)
+
+
+@dataclass(frozen=True)
 class SphereScan:
-    """One planned, simulated and stitched scan of the sphere.
+    """One planned, simulated and stitched scan of the sphere (planned, exported and stitched on the identified
+    arm).
 
     stitch : stitch.pipeline.stitch_scan's summary (with ``dataset_path``); cap_completeness : covered share
-    of the scanned cap; plain_max : the paper's detector's sphere fit on the same data (FitResult.summary).
+    of the scanned cap; plain_max : the paper's detector's sphere fit on the same data; nominal_arm : the same
+    volumes placed with the nominal arm and the hand-eye H_og (oct6d's detector), None where not evaluated.
     """
 
     plan: PlannedScan
     stitch: dict
     cap_completeness: float
-    plain_max: dict
+    plain_max: SphereFit
+    true_radius: float
+    nominal_arm: SphereFigures | None = None
 
     def to_dict(self) -> dict:
         return {**asdict(self.plan), "stitch": self.stitch, "cap_completeness": self.cap_completeness,
-                "plain_max": self.plain_max}
+                "plain_max": self.plain_max.summary(self.true_radius),
+                "nominal_arm": None if self.nominal_arm is None else asdict(self.nominal_arm)}
 
 
 @dataclass(frozen=True)
@@ -132,16 +153,36 @@ class SphereStageResult:
 
 
 @dataclass(frozen=True)
+class Placement:
+    """Absolute placement error of stitched tissue points (mean distance to the true surface, m): in RW as
+    placed, and relative to the board (placed through the board pose the calibration estimated; what board
+    data determine, docs/calib.md)."""
+
+    absolute_m: float
+    board_frame_m: float
+
+
+@dataclass(frozen=True)
+class PlacementComparison:
+    """The same tissue volumes placed with the nominal arm (hand-eye H_og) and with the identified arm."""
+
+    nominal_arm: Placement
+    identified_arm: Placement
+
+
+@dataclass(frozen=True)
 class TissueScan:
-    """One planned, simulated and stitched scan of the tissue phantom; completeness is
-    stitch.completeness.Completeness.summary() over the ROI."""
+    """One planned, simulated and stitched scan of the tissue phantom (on the identified arm); completeness
+    over the ROI; placement before and after identification."""
 
     plan: PlannedScan
     stitch: dict
-    completeness: dict
+    completeness: Completeness
+    placement: PlacementComparison
 
     def to_dict(self) -> dict:
-        return {**asdict(self.plan), "stitch": self.stitch, "completeness": self.completeness}
+        return {**asdict(self.plan), "stitch": self.stitch, "completeness": self.completeness.summary(),
+                "placement": asdict(self.placement)}
 
 
 @dataclass(frozen=True)
@@ -180,10 +221,12 @@ def plan_export_check(mesh: trimesh.Trimesh, roi: Roi, cell: Cell, tool: Tool, s
     return plan, plan_path, info
 
 
-def simulate_and_stitch(phantom: str | SceneObject, plan_path: Path, H_og_est: np.ndarray, cfg: ScanDemoConfig, out: Path, seed: int,
-                        world: World, fit_sphere: bool, true_radius: float | None = None, fuse: bool = False) -> dict:
-    """Simulate the acquisition along the plan (the TRUE tool and robot of ``world``), stitch with
-    the ESTIMATED H_og, and return the stitch summary."""
+def simulate_and_stitch(phantom: str | SceneObject, plan_path: Path, arm: ArmModel, cfg: ScanDemoConfig, out: Path,
+                        seed: int, world: World, fit_sphere: bool, true_radius: float | None = None,
+                        fuse: bool = False) -> dict:
+    """Simulate the acquisition along the plan's joint targets (the TRUE tool and robot of ``world``), stitch
+    with ``arm`` (its forward kinematics of the recorded joints and its ESTIMATED H_og), and return the stitch
+    summary."""
     from sim.datasets import write_scan_dataset
     from stitch.pipeline import StitchOptions, stitch_scan
 
@@ -191,7 +234,7 @@ def simulate_and_stitch(phantom: str | SceneObject, plan_path: Path, H_og_est: n
                             noise=world.noise, seed=seed, overwrite=True)
     opts = StitchOptions(fit_sphere=fit_sphere, true_radius=true_radius, fuse=fuse,
                          voxel=cfg.fuse_voxel or 50e-6)
-    summary = stitch_scan(ds, H_og_est, out / "stitched", opts)
+    summary = stitch_scan(ds, arm.tool.H_og, out / "stitched", opts, robot=arm.robot)
     summary["dataset_path"] = str(ds)
     return summary
 
@@ -206,24 +249,40 @@ def _surface_points(path: str | Path) -> np.ndarray:
     return np.asarray(cloud.vertices)
 
 
-def _plain_max_fit(dataset, H_og, true_radius) -> dict:
-    """The paper's detector (maximum per A-scan, no validity test) on the same data."""
+def placed_surface(dataset: str | Path, arm: ArmModel, min_ratio: float | None = None) -> np.ndarray:
+    """(N, 3) surface points (RW, m) of a scan dataset's volumes placed with ``arm`` (its forward kinematics of
+    the recorded joints and its H_og); min_ratio : the detector's validity threshold (None: stitch's default,
+    0: the paper's plain maximum per A-scan)."""
     from robots.dataset import read_dataset
-    from stitch.evaluate import fit_sphere
     from stitch.io import extract_surfaces, placed_volumes
+    from stitch.pipeline import StitchOptions
 
     ds = read_dataset(dataset)
-    pts, _ = extract_surfaces(placed_volumes(ds, H_og), ds.oct.shape, min_ratio=0.0)
-    fit = fit_sphere(pts.points)
-    return fit.summary(true_radius)
+    ratio = StitchOptions().min_ratio if min_ratio is None else min_ratio
+    pts, _ = extract_surfaces(placed_volumes(ds, arm.tool.H_og, robot=arm.robot), ds.oct.shape, min_ratio=ratio)
+    return pts.points
 
 
-def sphere_stage(cell: Cell, tool_nominal: Tool, world: World, H_og_est: np.ndarray, cfg: ScanDemoConfig, out: Path,
+def _placement(points: np.ndarray, mesh: trimesh.Trimesh, faces: np.ndarray, arms: ArmModels, arm: ArmModel,
+               absolute_m: float | None = None) -> Placement:
+    """Placement errors of ``points`` placed with ``arm``: in RW (``absolute_m`` when already measured) and
+    through the board."""
+    from robots.transforms import transform_points
+    from stitch.completeness import surface_completeness
+
+    if absolute_m is None:
+        absolute_m = surface_completeness(points, mesh, faces).absolute_error_mean_m
+    board = transform_points(arms.to_board_frame(arm), points)
+    return Placement(float(absolute_m), float(surface_completeness(board, mesh, faces).absolute_error_mean_m))
+
+
+def sphere_stage(cell: Cell, arms: ArmModels, world: World, cfg: ScanDemoConfig, out: Path,
                  log: Callable[[str], None] = print) -> SphereStageResult:
-    """Stage 2+3: 6D and 3D-translation scans of the 50 mm sphere."""
+    """Stage 2+3: 6D and 3D-translation scans of the 50 mm sphere, planned, exported and stitched on the
+    identified arm; the 6D volumes also placed with the nominal arm."""
     from planner.coverage.roi import roi_sphere
     from sim.phantoms import sphere_phantom
-    from stitch.evaluate import angular_coverage
+    from stitch.evaluate import angular_coverage, fit_sphere
 
     phantom = sphere_phantom(0.05, site=cell.object_site)
     assert phantom.sphere is not None  # a sphere phantom records its centre and radius
@@ -231,27 +290,32 @@ def sphere_stage(cell: Cell, tool_nominal: Tool, world: World, H_og_est: np.ndar
     top = np.asarray(centre, float) + [0, 0, radius]
     cap = np.deg2rad(cfg.sphere_cap_deg)
     roi = roi_sphere(phantom.mesh, top, 2 * radius * np.sin(cap / 2))
+    arm = arms.identified
     scans = []
     for k, strategy in enumerate(("6d", "translation")):
         d = out / f"sphere_{strategy}"
-        log(f"  sphere, {strategy}: planning")
-        plan, plan_path, info = plan_export_check(phantom.mesh, roi, cell, tool_nominal, strategy, d / "plan",
-                                                  f"sphere_{strategy}")
+        log(f"  sphere, {strategy}: planning on the identified arm")
+        plan, plan_path, info = plan_export_check(phantom.mesh, roi, replace(cell, robot=arm.robot), arm.tool,
+                                                  strategy, d / "plan", f"sphere_{strategy}")
         log(f"  sphere, {strategy}: {info.patches_planned} scan poses, cycle {info.cycle_time_s:.0f} s; "
             "simulating and stitching")
-        st = simulate_and_stitch("sphere", plan_path, H_og_est, cfg, d, cfg.seed + k, world, True, radius,
+        st = simulate_and_stitch("sphere", plan_path, arm, cfg, d, cfg.seed + k, world, True, radius,
                                  fuse=(strategy == "6d" and cfg.fuse_voxel is not None))
         pts = _surface_points(st["files"]["surface_ply"])
+        nominal = None
+        if strategy == "6d":
+            nominal = SphereFigures.of(fit_sphere(placed_surface(st["dataset_path"], arms.nominal)), radius)
         scans.append(SphereScan(info, st, angular_coverage(pts, centre, radius, cap),
-                                _plain_max_fit(st["dataset_path"], H_og_est, radius)))
+                                fit_sphere(placed_surface(st["dataset_path"], arm, min_ratio=0.0)), float(radius),
+                                nominal))
         release_volumes(st["dataset_path"], cfg.keep_volumes)
     return SphereStageResult(float(radius), float(cfg.sphere_cap_deg), scans[0], scans[1])
 
 
-def tissue_stage(cell: Cell, tool_nominal: Tool, world: World, H_og_est: np.ndarray, cfg: ScanDemoConfig, out: Path,
+def tissue_stage(cell: Cell, arms: ArmModels, world: World, cfg: ScanDemoConfig, out: Path,
                  log: Callable[[str], None] = print) -> TissueStageResult:
-    """Stage 4: 6D and 3D-translation scans of the freeform tissue phantom (the paper's Fig. 5)."""
-
+    """Stage 4: 6D and 3D-translation scans of the freeform tissue phantom (the paper's Fig. 5), planned,
+    exported and stitched on the identified arm; the placement also with the nominal arm."""
     from planner.coverage.roi import roi_box, roi_visible_from_above
     from sim.phantoms import tissue_phantom
     from stitch.completeness import surface_completeness
@@ -266,25 +330,28 @@ def tissue_stage(cell: Cell, tool_nominal: Tool, world: World, H_og_est: np.ndar
         c = np.asarray(cell.object_site, float)
         half = np.asarray(cfg.tissue_roi, float) / 2
         roi = roi_box(mesh, [c[0] - half[0], c[1] - half[1], c[2] + 0.003], [c[0] + half[0], c[1] + half[1], 1.0])
-    faces = roi.mask(len(mesh.faces))
+    faces = np.flatnonzero(roi.mask(len(mesh.faces)))
     roi_area = float(roi.area(mesh))
+    arm = arms.identified
     scans = []
     for k, strategy in enumerate(("6d", "translation")):
         d = out / f"tissue_{strategy}"
-        log(f"  tissue, {strategy}: planning")
-        plan, plan_path, info = plan_export_check(mesh, roi, cell, tool_nominal, strategy, d / "plan",
-                                                  f"tissue_{strategy}")
+        log(f"  tissue, {strategy}: planning on the identified arm")
+        plan, plan_path, info = plan_export_check(mesh, roi, replace(cell, robot=arm.robot), arm.tool, strategy,
+                                                  d / "plan", f"tissue_{strategy}")
         log(f"  tissue, {strategy}: {info.patches_planned} scan poses; simulating and stitching")
-        st = simulate_and_stitch(phantom, plan_path, H_og_est, cfg, d, cfg.seed + 10 + k, world, False)
+        st = simulate_and_stitch(phantom, plan_path, arm, cfg, d, cfg.seed + 10 + k, world, False)
         pts = _surface_points(st["files"]["surface_ply"])
-        comp = surface_completeness(pts, mesh, np.flatnonzero(faces), align=True)
-        scans.append(TissueScan(info, st, comp.summary()))
+        comp = surface_completeness(pts, mesh, faces, align=True)
+        placement = PlacementComparison(
+            _placement(placed_surface(st["dataset_path"], arms.nominal), mesh, faces, arms, arms.nominal),
+            _placement(pts, mesh, faces, arms, arm, comp.absolute_error_mean_m))
+        scans.append(TissueScan(info, st, comp, placement))
         release_volumes(st["dataset_path"], cfg.keep_volumes)
     c = np.asarray(cell.object_site, float)
     region = cfg.tissue_roi or tuple(np.ptp(mesh.bounds[:, :2], axis=0) - 0.01)
-    counts = tissue_protocol_stage(phantom, np.flatnonzero(faces), c[:2], region, world, H_og_est,
-                                   _spec(cfg, cfg.protocol_shape), out / "paper_counts", cfg.seed,
-                                   log=log, keep_volumes=cfg.keep_volumes)
+    counts = tissue_protocol_stage(phantom, faces, c[:2], region, world, arm, _spec(cfg, cfg.protocol_shape),
+                                   out / "paper_counts", cfg.seed, log=log, keep_volumes=cfg.keep_volumes)
     return TissueStageResult(roi_area, scans[0], scans[1], counts)
 
 

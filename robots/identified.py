@@ -218,3 +218,15 @@ def load_calibrated(robot: Robot, calibration: PathLike | dict | KinematicCorrec
         raise bad_input(RobotInputError, "calibration", str(calibration) if not isinstance(calibration, dict) else "dict",
                         "it has no 'kinematics' section: run 'oct6d calib arm DATASET' to identify the arm")
     return IdentifiedRobot.wrap(robot, KinematicCorrection.from_dict(doc["kinematics"]))
+
+
+def model_for_calibration(robot: Robot, calibration: PathLike | dict) -> Robot:
+    """The arm model a calibration file implies: ``robot`` on its identified kinematics when the file has a
+    ``kinematics`` section (``oct6d calib arm``), else ``robot`` itself (a hand-eye calibration made on the
+    nominal model)."""
+    from .files import read_json
+
+    doc = calibration if isinstance(calibration, dict) else read_json(calibration, "calibration file", RobotInputError)
+    if isinstance(doc, dict) and doc.get("kinematics") is not None:
+        return load_calibrated(robot, doc)
+    return robot

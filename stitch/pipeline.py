@@ -22,6 +22,7 @@ if TYPE_CHECKING:
     from distributed import Client
 
     from robots.dataset import Dataset
+    from robots.robot import Robot
 
     from .surface import SurfacePoints
 
@@ -62,7 +63,7 @@ class StitchOptions:
     refine: bool = False
 
 
-def _rgbd_cloud(ds, placed, H_cg, stride, source="auto"):
+def _rgbd_cloud(ds, placed, H_cg, stride, source="auto", robot=None):
     from .rgbd import depth_to_points
 
     if ds.camera is None:
@@ -70,7 +71,6 @@ def _rgbd_cloud(ds, placed, H_cg, stride, source="auto"):
     from .placement import flange_pose
 
     by_index = {pv.index: pv for pv in placed}
-    robot = None
     pts, cols = [], []
     for e in ds.with_rgb():
         if e.depth is None:
@@ -93,8 +93,11 @@ def _rgbd_cloud(ds, placed, H_cg, stride, source="auto"):
 
 def stitch_scan(dataset: Dataset | PathLike, H_og: ArrayLike, out_dir: PathLike,
                 options: StitchOptions = StitchOptions(), client: Client | None = None,
-                progress: Callable | None = None) -> dict:
+                progress: Callable | None = None, robot: Robot | None = None) -> dict:
     """Stitch a scan dataset into ``out_dir``; returns the summary (also written as summary.json).
+
+    robot : the arm whose forward kinematics of the recorded joints places the volumes (e.g. an identified
+    model, ``robots.load_robot(name, calibration=...)``); None loads the dataset's robot by name.
 
     Writes ``surface.ply`` (OCT surface points in RW, grey by intensity), ``surface_rgbd.ply``
     (OCT blue + RGB-D orange, when ``options.H_cg`` is given and the dataset has RGB-D frames),
@@ -115,7 +118,7 @@ def stitch_scan(dataset: Dataset | PathLike, H_og: ArrayLike, out_dir: PathLike,
     if ds.kind != "scan":
         raise bad_input(StitchInputError, "dataset kind", ds.kind, "stitch a scan dataset (kind 'scan')")
     H_og = check_pose(H_og, "H_og", StitchInputError)
-    placed = placed_volumes(ds, H_og, source=o.source)
+    placed = placed_volumes(ds, H_og, robot=robot, source=o.source)
     pts, maps = extract_surfaces(placed, ds.oct.shape, min_ratio=o.min_ratio)
     if len(pts) == 0:
         raise bad_input(StitchInputError, "dataset", str(ds.path), "no volume holds a valid surface")
@@ -132,7 +135,7 @@ def stitch_scan(dataset: Dataset | PathLike, H_og: ArrayLike, out_dir: PathLike,
         summary["refinement"] = refinement
     summary["files"]["surface_ply"] = str(write_ply(out / "surface.ply", pts.points, intensity_colors(pts.intensity)))
     if o.H_cg is not None:
-        _add_rgbd(summary, ds, placed, pts, check_pose(o.H_cg, "H_cg", StitchInputError), o, out)
+        _add_rgbd(summary, ds, placed, pts, check_pose(o.H_cg, "H_cg", StitchInputError), o, out, robot)
     summary["seams"] = summarize_seams(seam_errors(maps, [p.H_o_rw for p in placed], fov=max(ds.oct.fov_x, ds.oct.fov_y)))
     if o.fit_sphere:
         _add_sphere(summary, ds, pts, o, out)
@@ -161,11 +164,12 @@ def _refine(ds, placed: list, pts: SurfacePoints, maps) -> tuple[list, SurfacePo
     return placed, pts, {**ref.summary(), "volume_indices": [placed[k].index for k in ids]}
 
 
-def _add_rgbd(summary: dict, ds, placed: list, pts: SurfacePoints, H_cg: np.ndarray, o: StitchOptions, out: Path) -> None:
+def _add_rgbd(summary: dict, ds, placed: list, pts: SurfacePoints, H_cg: np.ndarray, o: StitchOptions, out: Path,
+              robot: Robot | None = None) -> None:
     """The OCT surface merged with the RGB-D cloud (surface_rgbd.ply), when the dataset has RGB-D frames."""
     from .surface import merge_with_rgbd, write_ply
 
-    rp, _ = _rgbd_cloud(ds, placed, H_cg, o.rgbd_stride, o.source)
+    rp, _ = _rgbd_cloud(ds, placed, H_cg, o.rgbd_stride, o.source, robot)
     if rp is not None:
         mp, mc, _ = merge_with_rgbd(pts.points, rp)
         summary["files"]["merged_ply"] = str(write_ply(out / "surface_rgbd.ply", mp, mc))

@@ -275,8 +275,8 @@ def run_arm(args: argparse.Namespace) -> int:
     """``oct6d calib arm``: identify the arm, print the observability report, write the file."""
     import numpy as np
 
-    from calib.calibrate import calibrate_arm
-    from calib.io import calibration_dict, check_same_dataset, write_calibration
+    from calib.calibrate import arm_calibration_dict, calibrate_arm
+    from calib.io import check_same_dataset, write_calibration
     from calib.kinematics import parameter_name
     from robots.dataset import read_dataset
 
@@ -296,12 +296,6 @@ def run_arm(args: argparse.Namespace) -> int:
         print(f"  {parameter_name(j, c):38s} {k * d:+9.4f} +- {k * s:.4f} {unit}")
     print(f"  residuals: camera {arm.camera_rms_px:.3f} px, OCT {1e3 * arm.oct_rms_m:.4f} mm; "
           "sigmas from the Gauss-Newton covariance")
-    from dataclasses import replace
-
-    assert ds.board is not None  # calibrate_* refuses a dataset without a board
-    doc = calibration_dict(ds.id, ds.board, H_cg=replace(cam.result, H=arm.H_cg, H_board_rw=arm.H_board_rw),
-                           H_og=replace(octc.result, H=arm.H_og, H_board_rw=arm.H_board_rw),
-                           extra={"kinematics": arm.to_dict()})
-    write_calibration(out, doc, allow_other_dataset=args.merge_other_dataset)
+    write_calibration(out, arm_calibration_dict(ds, cam, octc, arm), allow_other_dataset=args.merge_other_dataset)
     print(f"wrote {out} (robots.load_robot('{ds.robot}', calibration='{out}') loads the identified arm)")
     return 0

@@ -109,6 +109,12 @@ def load_inputs(args: argparse.Namespace,
     tool = cell.tool
     if args.calib is not None:
         tool = robots.Tool.from_calibration(args.calib, base=cell.tool, require=("H_og",))  # never a nominal H_og
+        from dataclasses import replace
+
+        from robots.identified import model_for_calibration
+
+        # a calibration with a kinematics section: IK on the identified arm, compensated robtargets
+        cell = replace(cell, robot=model_for_calibration(cell.robot, args.calib))
     steps.start("reading the mesh", Path(args.mesh).name if args.mesh is not None else "the cell's [object] mesh")
     mesh = object_mesh(args, cell, load_mesh)
     steps.done(f"{len(mesh.faces):,} faces, {1e4 * mesh.area:.1f} cm^2")

@@ -117,10 +117,22 @@ def _stitch(args, dataset, H_og, out, opts, steps: Steps) -> dict:
         client = Client(args.scheduler)
     try:
         # a remote scheduler runs the chunk callback in its workers: counted only on local threads
-        return stitch_scan(dataset, H_og, out, opts, client=client, progress=None if client else steps.tick)
+        return stitch_scan(dataset, H_og, out, opts, client=client, progress=None if client else steps.tick,
+                           robot=_arm(dataset, args.calib, opts.source))
     finally:
         if client is not None:
             client.close()
+
+
+def _arm(dataset, calib: str, source: str):
+    """The arm that places the volumes: the dataset's robot, on the identified kinematics when the calibration
+    has a ``kinematics`` section; None when the recorded flange poses place them."""
+    if source == "flange" or all(e.q is None for e in dataset.entries):
+        return None
+    from robots import load_robot
+    from robots.identified import model_for_calibration
+
+    return model_for_calibration(load_robot(dataset.robot), calib)
 
 
 def _print_summary(summary: dict, out) -> None:

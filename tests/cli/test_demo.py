@@ -11,6 +11,8 @@ The demo runs once (module fixture, ~3-4 min on 2 cores). Bounds:
   against the TRUE sphere; 6D within the paper (0.13 mm mean deviation, 0.35 mm radius error); the
   3D-translation scan loses coverage and, with the paper's detector, accuracy;
 * tissue: 6D recovers >= 95 % of the region, translation less;
+* the arm identified from the calibration data: the scan stages plan (IK), export (compensated
+  robtargets) and stitch on it; before/after figures recomputed from the stitched files and the truth;
 * outputs: summary.json, results.txt, RAPID that passes the syntax check, the HTML pages.
 """
 import json
@@ -146,8 +148,84 @@ def test_outputs_exist_and_parse(demo):
     assert plan.valid and len(plan.order) == s["sphere"]["6d"]["patches_planned"]
     text = (out / "results.txt").read_text()
     for row in s["table"]:
-        assert row[2] in text
+        assert len(row) == 5 and all(str(cell) in text for cell in row)
     assert s["times"]["total_s"] > 0 and s["mode"] == "quick"
+
+
+def _identified(s):
+    ia = s["calibration"]["identified_arm"]
+    return robots.load_robot("irb120", calibration=ia["calibration_json"]), ia
+
+
+def test_identified_arm_plans_exports_and_stitches(demo):
+    from planner import load_plan
+    from planner.rapid.reader import read_rapid
+    from robots.identified import IdentifiedRobot
+    from robots.transforms import invert
+
+    _, s = demo
+    robot, ia = _identified(s)
+    nominal = robots.load_robot("irb120")
+    assert isinstance(robot, IdentifiedRobot)
+    tool = robots.Tool.from_calibration(ia["calibration_json"], require=("H_og", "H_cg"))
+    assert np.allclose(tool.H_og, ia["H_og"]) and np.allclose(tool.H_cg, ia["H_cg"])
+    # the camera -> OCT transform is what board data determine: recomputed against the truth
+    c = s["calibration"]
+    for sec in (c, ia):
+        t, r = pose_error(invert(np.asarray(c["H_cg_true"])) @ np.asarray(c["H_og_true"]),
+                          invert(np.asarray(sec["H_cg"])) @ np.asarray(sec["H_og"]))
+        assert np.isclose(t, sec["error"]["camera_to_oct"]["translation_m"], atol=1e-9)
+    six = s["sphere"]["6d"]
+    plan = load_plan(six["files"]["plan"])
+    prog = read_rapid(six["files"]["rapid"][0])
+    W = next(iter(prog.wobjs.values()))
+    off_nominal = []
+    for pid in plan.order:
+        pose = plan.patch(pid).pose
+        # IK on the identified model: its FK of the planned joints is the planned OCT pose
+        t, _ = pose_error(pose.H_o_rw, robot.fk(pose.joints, "flange") @ tool.H_og)
+        assert t < 1e-6, (pid, t)
+        off_nominal.append(pose_error(pose.H_o_rw, nominal.fk(pose.joints, "flange") @ tool.H_og)[0])
+        # the robtarget is compensated: the controller's nominal FK of the identified joints
+        H = W @ prog.robtargets[f"pPatch_{pid}"].H_tcp_wobj
+        assert pose_error(H, nominal.fk(pose.joints, "flange") @ tool.H_og)[0] < 1e-6, pid
+    assert np.median(off_nominal) > 0.05e-3  # the two models differ where the plan goes
+    assert six["stitch"]["placement_source"] == "joints"
+
+
+def test_before_and_after_identification(demo):
+    _, s = demo
+    c, ia, k = s["calibration"], s["calibration"]["identified_arm"], s["calibration"]["kinematics"]
+    # held-out OCT poses relative to the board: the identification removes most of the arm's error
+    assert k["held_out_after_m"] < 0.5 * k["held_out_before_m"] and k["held_out_after_m"] <= 0.1e-3
+    assert ia["error"]["camera_to_oct"]["translation_m"] <= c["error"]["camera_to_oct"]["translation_m"] + 0.02e-3
+    # 6D sphere: the identified arm's radius error (recomputed from the stitched PLY) beside the nominal arm's
+    from stitch.evaluate import fit_sphere
+
+    _, r = _sphere_truth(s)
+    six = s["sphere"]["6d"]
+    fit = fit_sphere(np.asarray(trimesh.load(six["stitch"]["files"]["surface_ply"]).vertices))
+    assert np.isclose(abs(fit.radius - r), six["stitch"]["sphere"]["radius_error_m"], atol=1e-7)
+    # the pose-dependent error is gone: the surface agrees with itself far better than on the nominal arm
+    assert six["stitch"]["sphere"]["deviation_mean_m"] < 0.3 * six["nominal_arm"]["deviation_mean_m"]
+    # the radius follows H_og's offset along the beam, which the joint solve fixes to tens of micrometres only
+    # (docs/calib.md); bounded, not better than the nominal arm's
+    assert six["stitch"]["sphere"]["radius_error_m"] <= 0.1e-3 and six["nominal_arm"]["radius_error_m"] <= 0.1e-3
+    # tissue: placement relative to the board, recomputed from the stitched PLY through the estimated board pose
+    from robots.transforms import invert, transform_points
+    from sim.phantoms import tissue_phantom
+    from stitch.completeness import surface_completeness
+
+    mesh = tissue_phantom(7, site=robots.default_cell().object_site).mesh
+    B = np.asarray(c["H_board_rw_true"]) @ invert(np.asarray(ia["H_board_rw"]))
+    for key in ("6d", "translation"):
+        t = s["tissue"][key]
+        pts = transform_points(B, np.asarray(trimesh.load(t["stitch"]["files"]["surface_ply"]).vertices))
+        err = surface_completeness(pts, mesh, n_error=5000).absolute_error_mean_m
+        pl = t["placement"]
+        assert abs(err - pl["identified_arm"]["board_frame_m"]) < 0.005e-3, (key, err)
+        assert pl["identified_arm"]["board_frame_m"] < pl["nominal_arm"]["board_frame_m"]
+    assert s["tissue"]["6d"]["placement"]["identified_arm"]["board_frame_m"] <= 0.10e-3
 
 
 def test_demo_refuses_a_foreign_output_folder(tmp_path):

@@ -90,6 +90,26 @@ def test_stitch_command_writes_everything(scan, tmp_path, capsys):
     assert ref["edges"] >= 4 and len(ref["per_volume_shift_m"]) == 5 and ref["max_shift_m"] < 0.2e-3
 
 
+def test_stitch_command_places_with_the_identified_arm(scan, tmp_path):
+    from robots.identified import KinematicCorrection
+    from stitch.io import extract_surfaces, placed_volumes
+
+    ds, calib = scan
+    rng = np.random.default_rng(5)
+    kc = KinematicCorrection("irb120", np.c_[rng.normal(0, 2e-4, (6, 3)), rng.normal(0, 3e-4, (6, 3))],
+                             np.full((6, 6), np.nan), np.ones((6, 6), bool))
+    doc = {**json.loads(calib.read_text()), "kinematics": kc.to_dict()}
+    cal = tmp_path / "calib_arm.json"
+    cal.write_text(json.dumps(doc))
+    out = tmp_path / "out"
+    assert main(["stitch", str(ds), "--calib", str(cal), "--out", str(out), "--no-fuse", "--no-rgbd"]) == 0
+    got = np.asarray(trimesh.load(out / "surface.ply").vertices)
+    H_og = np.asarray(doc["H_og"])
+    for robot, same in ((load_robot("irb120", calibration=kc), True), (load_robot("irb120"), False)):
+        pts, _ = extract_surfaces(placed_volumes(ds, H_og, robot=robot), SPEC.shape)
+        assert (np.abs(pts.points - got).max() < 1e-6) == same  # the PLY holds float32 coordinates
+
+
 def test_stitch_command_bad_input(scan, tmp_path, capsys):
     ds, calib = scan
     assert main(["stitch", str(ds), "--calib", str(tmp_path / "nope.json"), "--out", str(tmp_path / "o")]) == 2

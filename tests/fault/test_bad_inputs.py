@@ -52,15 +52,18 @@ def test_calibration_transform_that_is_not_a_matrix(tiny, tmp_path, value):
     assert code == 2 and "H_og" in err, err
 
 
+CAP = ["--roi-center", "350mm,0mm,100mm", "--roi-radius", "6mm"]  # a small cap of the sphere: any planning is short
+
+
 @pytest.mark.parametrize("argv", [
-    ["check", "MESH", "--seed", "-1"],
-    ["plan", "MESH", "--out", "OUT", "--seed", "-1"],
+    ["check", "MESH", "--seed", "-1", *CAP],
+    ["plan", "MESH", "--out", "OUT", "--seed", "-1", *CAP],
     ["simulate", "scan", "OUT", "--seed", "-1"],
     ["simulate", "phantom", "OUT.ply", "--seed", "99999999999"],
     ["calib", "oct", "DATASET", "--seed", "-1"],
 ])
-def test_negative_seed_is_a_usage_error(tmp_path, argv):
-    argv = [str(tmp_path / a) if a.isupper() else a for a in argv]
+def test_negative_seed_is_a_usage_error(tiny, tmp_path, argv):
+    argv = [str(tiny["mesh"]) if a == "MESH" else str(tmp_path / a) if a.isupper() else a for a in argv]
     code, _, err = run_cli(*argv)
     assert code == 2 and "--seed" in err and "Traceback" not in err
 

@@ -65,7 +65,7 @@ def test_a_folder_replacement_killed_at_any_step_loses_nothing_and_leaves_nothin
     with pytest.raises(Oct6dInputError, match="already holds files"):  # the next run, without replace
         with atomic_directory(out):
             pass
-    assert (out / "plan.json").read_text() == recovered  # the earlier contents are back in place
+    assert (out / "plan.json").read_text() == recovered  # the earlier folder is back, or the complete new one stays
     assert os.listdir(tmp_path) == ["bundle"]
 
     with atomic_directory(out, replace=True) as tmp:  # and a replacing run replaces them

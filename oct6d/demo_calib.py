@@ -13,6 +13,8 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
+from .demo_protocol import release_volumes
+
 if TYPE_CHECKING:
     from calib.accuracy import CrossModalError, HeldOutErrors, VolumeCountCurve
     from calib.calibrate import CameraCalibration, OctCalibration
@@ -35,7 +37,9 @@ class CalibDemoConfig:
     runs : calibration runs (the paper: 3). n_camera : RGB views per run. n_oct : OCT volumes over
     marker 17 per run (the paper's plateau is at ~25). n_held_out : OCT volumes over other markers
     (run 0 only). oct_shape : (n_y, n_x, n_z) voxels of the calibration volumes (FOV unchanged).
-    curve_counts : numbers of volumes for the error-vs-count curve.
+    curve_counts : numbers of volumes for the error-vs-count curve. keep_volumes : keep each run's
+    OCT volumes; False deletes them once the run's boards are detected (512^3 volumes of both
+    arms' calibrations fill ~30 GB otherwise).
     """
 
     runs: int = 3
@@ -47,11 +51,12 @@ class CalibDemoConfig:
     curve_repeats: int = 4
     marker_id: int = 17
     board_yaw: float = 0.3
+    keep_volumes: bool = True
 
     @classmethod
     def full(cls) -> CalibDemoConfig:
         return cls(n_camera=20, n_oct=35, n_held_out=9, oct_shape=(512, 512, 512),
-                   curve_counts=(3, 5, 8, 12, 16, 20, 25, 30, 35), curve_repeats=8)
+                   curve_counts=(3, 5, 8, 12, 16, 20, 25, 30, 35), curve_repeats=8, keep_volumes=False)
 
     def describe(self) -> dict:
         return {k: getattr(self, k) for k in self.__dataclass_fields__}
@@ -343,9 +348,11 @@ def _calibration_run(world, cfg: CalibDemoConfig, out: Path, r: int, accuracy: b
     held_out = cfg.n_held_out if (r == 0 and accuracy) else 0
     log(f"  calibration run {r + 1}/{cfg.runs}: simulating {cfg.n_camera} RGB views and "
         f"{cfg.n_oct + held_out} OCT volumes")
-    ds = read_dataset(simulate_run(world, cfg, out / f"run{r}" / "dataset", seed=1000 + r, held_out=held_out))
+    path = simulate_run(world, cfg, out / f"run{r}" / "dataset", seed=1000 + r, held_out=held_out)
+    ds = read_dataset(path)
     cam = calibrate_camera(ds, board)
     octc = calibrate_oct(ds, board, marker_id=cfg.marker_id)
+    release_volumes(path, cfg.keep_volumes)
     log(f"    H_cg from {len(cam.used)} views ({len(cam.rejected)} rejected), "
         f"H_og from {len(octc.used)} volumes ({len(octc.rejected)} rejected)")
     return ds, cam, octc

@@ -24,7 +24,7 @@ from .coverage.sampling import sample_patches
 from .coverage.visibility import MeshIndex
 from .errors import PlanError, PlanInputError, bad_input
 from .losses import Loss, LossReason, count_by_reason
-from .motion.approach import Approach, BeamLine, beam_line, beam_move_failures, check_home
+from .motion.approach import Approach, BeamLine, LineCache, beam_move_failures, check_home
 from .motion.collision import CollisionWorld, check_object_placement
 from .motion.kinematics import ProbeKinematics
 from .motion.ordering import Ordering, order_patches
@@ -33,7 +33,7 @@ from .motion.timing import Limits, make_limits, probe_jacobian, time_path
 from .motion.trajectory import JointTrajectory, concatenate, reverse
 from .motion.trajectory import dwell as dwell_segment
 from .motion.transitions import TransitionRecord, plan_transition
-from .motion.validate import ValidationReport, validate_trajectory
+from .motion.validate import ValidationReport, motion_free, validate_trajectory
 from .plan import CoveragePlan, PlannedPatch
 from .search import Searcher, lost_area, retile
 from .settings import (
@@ -223,11 +223,17 @@ def build_world(mesh: trimesh.Trimesh, s: Setup, collision: CollisionSettings, s
                           flange=s.robot.flange_frame, seed=seed, obstacle_meshes=_obstacle_meshes(cell))
 
 
+def line_cache(world: CollisionWorld, s: Setup, approach: ApproachSettings, poses: PoseSetSettings) -> LineCache:
+    """The certified approach lines of scan poses, shared by the candidates and approach stages."""
+    return LineCache(world, s.tool, approach.distance, approach.step, poses.singular_threshold)
+
+
 def candidates(mesh: trimesh.Trimesh, sampled: Sampled, s: Setup, world: CollisionWorld, poses: PoseSetSettings, fov: float,
-               overlap: float, approach: ApproachSettings | None = None) -> tuple[Sampled, Reach, dict]:
+               overlap: float, approach: ApproachSettings | None = None,
+               lines: LineCache | None = None) -> tuple[Sampled, Reach, dict]:
     """Stage candidates: each patch's pose set through IK and collision, then (full search) re-tiling
     of the lost area; refuses when nothing is reachable. Returns the patches (re-tiled ones appended),
-    their candidates and the search figures."""
+    their candidates and the search figures. ``lines`` (default: a fresh one) certifies approach lines."""
     figures: dict = {"search": poses.search}
     if poses.search == "single-normal":
         cands = patch_candidates(sampled.patches, s.robot, s.tool, world, n_angles=poses.n_angles,
@@ -237,8 +243,8 @@ def candidates(mesh: trimesh.Trimesh, sampled: Sampled, s: Setup, world: Collisi
         fovs = tuple(f for f in poses.fovs if f < fov - 1e-12)
         cache = CollisionCache(world)
         if approach is not None:  # a patch's best candidate must be approachable along the beam
-            cache.approach = lambda q, H: beam_line(world, s.tool, q, H, approach.distance, approach.step,
-                                                    poses.singular_threshold)[1]
+            lines = lines if lines is not None else line_cache(world, s, approach, poses)
+            cache.approach = lambda q, H: lines(q, H)[1]
         searcher = Searcher(index, s.tool.oct, s.robot, s.tool, cache, poses, max(p.fov for p in sampled.patches))
         cands = [searcher.solve(p) for p in sampled.patches]
         roi_faces = sampled.roi_faces
@@ -275,17 +281,18 @@ def cell_home(cell: Cell) -> tuple:
 
 
 def approaches(visit: list[tuple[int, int]], reach: Reach, s: Setup, world: CollisionWorld, settings: ApproachSettings,
-             poses: PoseSetSettings) -> Beams:
+             poses: PoseSetSettings, lines: LineCache | None = None) -> Beams:
     """Stage approach: the certified line along the beam of each visited scan pose (its chosen candidate, else
-    the first runner-up whose line is free); a patch with none is lost (the chosen candidate's evidence)."""
+    the first runner-up whose line is free); a patch with none is lost (the chosen candidate's evidence).
+    ``lines``: the candidates stage's (its lines are not certified again), else a fresh one."""
+    lines = lines if lines is not None else line_cache(world, s, settings, poses)
     home = check_home(s.robot, world, cell_home(s.cell) if settings.home is None else settings.home)
     out = Beams(home, [], {}, {})
     for pi, ch in visit:
         c = reach.cands[pi]
         first: Loss | None = None
         for k in [ch, *[k for k in range(len(c)) if k != ch]]:
-            line, loss = beam_line(world, s.tool, c.q[k], c.H_o_rw[k], settings.distance, settings.step,
-                                   poses.singular_threshold)
+            line, loss = lines(c.q[k], c.H_o_rw[k])
             if line is not None:
                 out.visit.append((pi, k))
                 out.lines[pi] = line
@@ -375,8 +382,7 @@ def _segment(waypoints, world, lim, jac, near=None):
     traj, info = time_path(waypoints, lim, jac, near=near)
     if len(waypoints) <= 2:
         return traj, info.slowdown, False
-    rep = validate_trajectory(traj, world, lim, [], np.zeros((0, 6)), 0.0, jac=None, n_clearance=0)
-    if rep.valid:
+    if motion_free(traj, world):  # the smooth timing stays on a collision-free path (limits hold by construction)
         return traj, info.slowdown, False
     parts = [time_path([a, b], lim, jac, near=near)[0] for a, b in zip(waypoints[:-1], waypoints[1:])]
     return concatenate(parts), info.slowdown, True
@@ -529,11 +535,12 @@ def plan_coverage(mesh: trimesh.Trimesh, fov: float = 0.010, overlap: float | st
     lap("world_s")
     if strategy == "translation":  # the baseline keeps its one probe orientation: no turns, tilts or fields
         poses = replace(poses, search="single-normal")
-    sampled, reach, search = candidates(mesh, sampled, s, world, poses, fov, overlap, approach)
+    lines = line_cache(world, s, approach, poses)
+    sampled, reach, search = candidates(mesh, sampled, s, world, poses, fov, overlap, approach, lines)
     lap("ik_s")
     visit, ordering = order(reach, s)
     lap("ordering_s")
-    beams = approaches(visit, reach, s, world, approach, poses)
+    beams = approaches(visit, reach, s, world, approach, poses, lines)
     reach = Reach(reach.cands, {**reach.losses, **beams.losses})
     lap("approach_s")
     con = connect(beams, sampled.patches, world, limits, seed)

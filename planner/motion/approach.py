@@ -170,6 +170,23 @@ def beam_line(world: CollisionWorld, tool: Tool, q_scan: ArrayLike, H_scan: Arra
     return BeamLine(Q, offsets), None
 
 
+class LineCache:
+    """:func:`beam_line` with fixed settings, each scan pose's result kept: the candidates stage certifies the line
+    of a patch's best pose and the approach stage asks for it again."""
+
+    def __init__(self, world: CollisionWorld, tool: Tool, distance: float, step: float, singular_threshold: float):
+        self._world, self._tool = world, tool
+        self._distance, self._step, self._singular = float(distance), float(step), float(singular_threshold)
+        self._done: dict[bytes, tuple[BeamLine | None, Loss | None]] = {}
+
+    def __call__(self, q_scan: ArrayLike, H_scan: ArrayLike) -> tuple[BeamLine | None, Loss | None]:
+        q, H = np.asarray(q_scan, float), np.asarray(H_scan, float)
+        key = q.tobytes() + H.tobytes()
+        if key not in self._done:
+            self._done[key] = beam_line(self._world, self._tool, q, H, self._distance, self._step, self._singular)
+        return self._done[key]
+
+
 def _line_errors(robot, H_og, Q, H_scan) -> tuple[float, float, float]:
     """(largest distance from the beam line (m), largest rotation (rad), largest offset back along it (m))."""
     H = ProbeKinematics(robot, H_og).poses(Q)

@@ -20,6 +20,7 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from dataclasses import dataclass
+from functools import lru_cache
 from typing import TYPE_CHECKING
 
 import numpy as np
@@ -85,6 +86,18 @@ class TimingInfo:
     duration: float
     n_grid: int
     slowdown: float
+
+
+@lru_cache(maxsize=16)
+def _box_constraint(kind: str, limits: tuple[float, ...]):
+    """toppra's constant joint acceleration or velocity constraint (kind "a" / "v") for symmetric limits: built
+    once per limits (its construction formats text and costs more than a short segment's other set-up)."""
+    import toppra.constraint as constraint
+
+    bounds = np.column_stack([-np.asarray(limits), np.asarray(limits)])
+    if kind == "a":
+        return constraint.JointAccelerationConstraint(bounds)
+    return constraint.JointVelocityConstraint(bounds)
 
 
 def _path(waypoints):
@@ -169,7 +182,7 @@ def time_path(waypoints: ArrayLike, lim: Limits, jac: ProbeKinematics | None = N
                         "a path needs two distinct configurations; skip zero-length moves")
     n_grid = int(min(400, 60 + 20 * (len(W) - 1)))
     grid = np.linspace(0.0, 1.0, n_grid)
-    cons = [constraint.JointAccelerationConstraint(np.column_stack([-lim.a, lim.a]))]
+    cons = [_box_constraint("a", tuple(map(float, lim.a)))]
     if lim.cartesian_speed is not None and jac is not None:
         qs, dqs = path(grid), path(grid, 1)
         rate = probe_speeds(jac, qs, dqs)  # m per unit s
@@ -191,7 +204,7 @@ def time_path(waypoints: ArrayLike, lim: Limits, jac: ProbeKinematics | None = N
 
         cons.append(constraint.JointVelocityConstraintVarying(vlim))
     else:
-        cons.append(constraint.JointVelocityConstraint(np.column_stack([-lim.v, lim.v])))
+        cons.append(_box_constraint("v", tuple(map(float, lim.v))))
     inst = algo.TOPPRA(cons, path, gridpoints=grid, solver_wrapper="seidel")
     inst.compute_parameterization(0.0, 0.0)
     pd = inst.problem_data

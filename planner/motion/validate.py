@@ -131,18 +131,8 @@ def validate_trajectory(traj: JointTrajectory, world: CollisionWorld, lim: Limit
         vel = float(np.max(np.abs(traj(tt, 1))))
         if err > 1e-9 or vel > 1e-9:
             failures.append(f"scan {k}: not at rest at its configuration during the dwell (|dq| {err:.2e} rad)")
-    # collisions: certify every motion (maximal run of moving samples) as a continuous path
-    n_checks = 0
-    runs = np.flatnonzero(np.diff(np.concatenate([[0], moving.astype(np.int8), [0]])))
-    for a, b in zip(runs[::2], runs[1::2]):
-        ta, tb = t[max(a - 1, 0)], t[min(b, len(t) - 1)]
-        ok, q_bad = world.certify_path(lambda u: traj(u), ta, tb, b - a + 2)
-        n_checks += world.last_checks
-        if not ok:
-            assert q_bad is not None  # a failed certification returns the first bad configuration
-            failures.append(f"collision / margin violation {world.collisions(q_bad, first_only=True) or 'joint limit'} "
-                            f"between t = {ta:.3f} and {tb:.3f} s")
-            break
+    n_checks, failure = _certify_motions(traj, world, t, moving)
+    failures += [failure] if failure else []
     rest = np.vstack([scan_q, np.zeros((0, 6)) if extra_rest is None else np.asarray(extra_rest, float)])
     rest = rest if len(rest) else Q[:1]
     for q in rest:
@@ -158,6 +148,33 @@ def validate_trajectory(traj: JointTrajectory, world: CollisionWorld, lim: Limit
             failures.append(f"object clearance {scan_cl * 1e3:.2f} mm at a scan pose < margin {world.margin * 1e3:.2f} mm")
     return ValidationReport(not failures, failures, vr, ar, cart, motion_cl, scan_cl, len(t), n_checks, world.margin,
                             extra={"dt_s": dt, "resolution_m": world.resolution})
+
+
+def _certify_motions(traj: JointTrajectory, world: CollisionWorld, t: np.ndarray, moving: np.ndarray) -> tuple[int, str | None]:
+    """(configurations checked, the first failure or None): every motion (maximal run of moving samples at times
+    ``t``) certified as a continuous path (:meth:`CollisionWorld.certify_path`)."""
+    n_checks = 0
+    runs = np.flatnonzero(np.diff(np.concatenate([[0], moving.astype(np.int8), [0]])))
+    for a, b in zip(runs[::2], runs[1::2]):
+        ta, tb = t[max(a - 1, 0)], t[min(b, len(t) - 1)]
+        ok, q_bad = world.certify_path(lambda u: traj(u), ta, tb, b - a + 2)
+        n_checks += world.last_checks
+        if not ok:
+            assert q_bad is not None  # a failed certification returns the first bad configuration
+            return n_checks, (f"collision / margin violation {world.collisions(q_bad, first_only=True) or 'joint limit'} "
+                              f"between t = {ta:.3f} and {tb:.3f} s")
+    return n_checks, None
+
+
+def motion_free(traj: JointTrajectory, world: CollisionWorld, dt: float = 0.001) -> bool:
+    """True when ``traj`` stays inside the joint limits at every ``dt`` sample and every motion is certified
+    collision-free (the position and collision checks of :func:`validate_trajectory`, without the rest)."""
+    t = _sample_times(traj.duration, dt)
+    Q = traj(t)
+    if np.any((Q < np.asarray(world.robot.q_min) - 1e-9) | (Q > np.asarray(world.robot.q_max) + 1e-9)):
+        return False
+    moving = np.any(np.abs(traj(t, 1)) > 1e-12, axis=1)
+    return _certify_motions(traj, world, t, moving)[1] is None and not world.in_collision(Q[0])
 
 
 def _clearances(world, t, Q, moving, scan_times, scan_q, dwell: float, n_clearance: int, extra_rest):

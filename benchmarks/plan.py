@@ -17,7 +17,10 @@ Baselines measured in the same run:
 * timing: toppra + dense check duration of each straight transition vs the analytic rest-to-rest
   optimum of that segment (the slowest joint's trapezoid) — ratio >= 1, closer is better.
 
-Usage: .venv/bin/python benchmarks/plan.py [--quick | --cap60]
+* before / after (``--before REV``): the same 60 deg cap planned by the library at a git revision of this
+  repository, in a fresh interpreter after the same warm-up: time per planned patch, CPU and wall.
+
+Usage: .venv/bin/python benchmarks/plan.py [--quick | --cap60] [--before REV]
 """
 from __future__ import annotations
 
@@ -35,33 +38,49 @@ import numpy as np  # noqa: E402
 
 import robots  # noqa: E402
 from planner import PlacementError, PoseSetSettings, plan_coverage, roi_sphere  # noqa: E402
-from planner.motion.collision import CollisionWorld, _transform  # noqa: E402
+from planner.motion.collision import CollisionWorld  # noqa: E402
 from sim.phantoms import sphere_phantom, tissue_phantom  # noqa: E402
 
 R = 0.05
 
 
+def _naive_geometry(shape, inflate):
+    d = shape.dims
+    if shape.kind == "box":
+        return fcl.Box(*(np.asarray(d, float) + 2 * inflate))
+    if shape.kind == "cylinder":
+        return fcl.Cylinder(d[0] + inflate, d[1] + 2 * inflate)
+    return fcl.Sphere(d[0] + inflate)
+
+
 def naive_in_collision(world: CollisionWorld, q) -> bool:
-    """Baseline: FCL on every checked pair, fresh transforms for every shape, no broad phase."""
-    world._place(np.asarray(q, float))
+    """Baseline: FCL on every checked pair (all pairs but the world's excluded ones), fresh FCL objects and
+    transforms for every shape, no broad phase; the same inflations as the world (public attributes only)."""
+    H = world.shape_poses(np.asarray(q, float)[None])[0]
+    tf = [fcl.Transform(h[:3, :3], h[:3, 3]) for h in H]
+    res, excluded = world.resolution, {(a, b) for a, b, _ in world.excluded_pairs}
+
+    def body(k, inflate):
+        return fcl.CollisionObject(_naive_geometry(world.moving[k].shape, inflate), tf[k])
+
     req = fcl.CollisionRequest()
-    objs_s, objs_o = [], []
-    for k, m in enumerate(world.moving):
-        tf = _transform(world._H[k])
-        m.swept.setTransform(tf)
-        m.near_object.setTransform(tf)
-        objs_s.append(m.swept)
-        objs_o.append(m.near_object)
-    world._synced = {(k, w) for k in range(len(world.moving)) for w in ("swept", "near_object")}
-    hit = False
+
+    def hit(a, b):
+        return fcl.collide(a, b, req, fcl.CollisionResult()) > 0
+
+    K = len(world.moving)
+    out = False
     if world.object is not None:
-        for b in objs_o:
-            hit |= fcl.collide(b, world.object, req, fcl.CollisionResult()) > 0
-    for i, s in world._pairs_static:
-        hit |= fcl.collide(objs_s[i], world.static[s][1], req, fcl.CollisionResult()) > 0
-    for i, k in world._pairs_self:
-        hit |= fcl.collide(objs_s[i], objs_s[k], req, fcl.CollisionResult()) > 0
-    return hit
+        out |= any([hit(body(k, world.margin + res), world.object) for k in range(K)])
+    for _, static, _ in world.static:
+        mesh = static.getObjectType() == fcl.OBJECT_TYPE.OT_BVH  # mesh obstacles: the moving shape carries the margin
+        out |= any([hit(body(k, res + (world.cell_margin if mesh else 0.0)), static) for k in range(K)])
+    swept = [body(k, res) for k in range(K)]
+    for i in range(K):
+        for k in range(i + 1, K):
+            if (world.moving[i].name, world.moving[k].name) not in excluded:
+                out |= hit(swept[i], swept[k])
+    return bool(out)
 
 
 def analytic_straight(qa, qb, v, a) -> float:
@@ -99,7 +118,53 @@ class NaiveProbe:
         return (self.robot.fk(np.atleast_2d(Q), self.robot.flange_frame) @ self.H_og)[:, :3, 3]
 
 
-def compare_kinematics(mesh, cell, roi, name):
+_CAP60 = """
+import json, os, sys, time
+import numpy as np
+import robots
+from planner import plan_coverage, roi_sphere
+from sim.phantoms import sphere_phantom
+cell, ph = robots.default_cell(), sphere_phantom({R}, subdivisions=5)
+top = ph.sphere[0] + [0, 0, {R}]
+plan_coverage(ph.mesh, cell=cell, roi=roi_sphere(ph.mesh, top, 0.006))
+roi = roi_sphere(ph.mesh, top, 2 * {R} * np.sin(np.deg2rad(60) / 2))
+t0, c0 = time.perf_counter(), time.process_time()
+plan = plan_coverage(ph.mesh, cell=cell, roi=roi)
+json.dump({{"wall": time.perf_counter() - t0, "cpu": time.process_time() - c0, "planned": len(plan.order),
+           "cycle": plan.cycle_time, "order": plan.order}}, sys.stdout)
+"""
+
+
+def plan_at_revision(rev):
+    """(wall s, CPU s, planned patches, cycle s, order) of the 60 deg cap planned by the library at git revision
+    ``rev`` of this repository (exported to a temporary folder, run in a fresh interpreter after the same warm-up)."""
+    import json
+    import subprocess
+    import tempfile
+
+    root = os.path.dirname(_here)
+    with tempfile.TemporaryDirectory() as tmp:
+        tar = subprocess.run(["git", "-C", root, "archive", rev], check=True, capture_output=True).stdout
+        subprocess.run(["tar", "-x", "-C", tmp], input=tar, check=True)
+        env = {**os.environ, "PYTHONPATH": tmp}
+        out = subprocess.run([sys.executable, "-c", _CAP60.format(R=R)], cwd=tmp, env=env, check=True,
+                             capture_output=True, text=True).stdout
+    d = json.loads(out)
+    return d["wall"], d["cpu"], d["planned"], d["cycle"], d["order"]
+
+
+def compare_revision(ours, w_o, c_o, rev):
+    """Ours against the library at git revision ``rev``, on the same 60 deg cap, per planned patch."""
+    w_b, c_b, n_b, cyc_b, order_b = plan_at_revision(rev)
+    n_o = max(len(ours.order), 1)
+    print(f"{'':>18s}  before (revision {rev}): {w_b:6.2f} s wall, {c_b:6.2f} s CPU, {n_b} planned "
+          f"({1e3 * c_b / max(n_b, 1):.0f} ms CPU, {1e3 * w_b / max(n_b, 1):.0f} ms wall per patch)")
+    print(f"{'':>18s}  after (this tree):       {w_o:6.2f} s wall, {c_o:6.2f} s CPU, {len(ours.order)} planned "
+          f"({1e3 * c_o / n_o:.0f} ms CPU, {1e3 * w_o / n_o:.0f} ms wall per patch) -> CPU {c_b / c_o:.2f}x, "
+          f"wall {w_b / w_o:.2f}x; same plan {order_b == ours.order and abs(cyc_b - ours.cycle_time) < 1e-6 * cyc_b}")
+
+
+def compare_kinematics(mesh, cell, roi, name, before=None):
     """End to end: ours vs the per-sample probe kinematics baseline, same plan (same patches, same order)."""
     import planner.api as api
 
@@ -120,6 +185,8 @@ def compare_kinematics(mesh, cell, roi, name):
           f" {'met' if w_o <= 3 else 'NOT met'} on wall time ({w_o:.2f} s) at load {os.getloadavg()[0]:.1f}")
     st = ours.stage_times
     print(f"{'':>18s}  ours by stage (wall): " + ", ".join(f"{k[:-2]} {v:.2f}" for k, v in st.items() if k != "total_s"))
+    if before:
+        compare_revision(ours, w_o, c_o, before)
 
 
 def run_case(name, mesh, cell, roi, search="full", **kw):
@@ -172,6 +239,8 @@ def main():
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--quick", action="store_true", help="two sphere caps only")
     ap.add_argument("--cap60", action="store_true", help="only the 60 deg cap: end to end vs baseline, overlap")
+    ap.add_argument("--before", metavar="REV", help="also plan the 60 deg cap with the library at this git revision "
+                    "(before / after per patch)")
     args = ap.parse_args()
     print(f"load average {', '.join(f'{x:.2f}' for x in os.getloadavg())} on {os.cpu_count()} CPUs "
           "(wall timings under load are pessimistic; CPU time is printed beside them)")
@@ -181,7 +250,7 @@ def main():
     # warm-up: imports, numba JIT of the IK, toppra and OMPL first calls
     plan_coverage(ph.mesh, cell=cell, roi=roi_sphere(ph.mesh, top, 0.006))
     cap60 = roi_sphere(ph.mesh, top, 2 * R * np.sin(np.deg2rad(60) / 2))
-    compare_kinematics(ph.mesh, cell, cap60, "sphere cap 60 deg")
+    compare_kinematics(ph.mesh, cell, cap60, "sphere cap 60 deg", args.before)
     compare_overlap(ph.mesh, cell, cap60, "sphere cap 60 deg")
     if args.cap60:
         return

@@ -59,6 +59,8 @@ DEFAULT_RESOLUTION = 0.002
 SWEEP_SAFETY = 1.05
 #: certify_path refines until one sample step moves at most FINE x resolution
 FINE = 0.1
+#: the near-object tests query the k-d tree at every NEAR_STRIDE-th point and bound the others from it
+NEAR_STRIDE = 16
 
 
 def _geometry(shape: Shape, inflate: float):
@@ -455,11 +457,9 @@ class CollisionWorld:
         reach = self.margin + self.resolution
         cand = np.sqrt(np.sum((C - obj.centre) ** 2, axis=-1)) <= self._radii + obj.radius + reach
         out = np.zeros(C.shape[:-1], bool)
-        if cand.any():
-            d, _ = obj.tree.query(C[cand], distance_upper_bound=float(self._radii.max() + obj.max_edge + reach
-                                                                      + 1e-9))
-            radii = np.broadcast_to(self._radii, C.shape[:-1])[cand]
-            out[cand] = d - obj.max_edge - radii <= reach
+        if cand.any():  # shape by shape, so that consecutive points follow one shape along the path
+            radii = np.broadcast_to(self._radii, C.shape[:-1]).T[cand.T]
+            out.T[cand.T] = self._vertex_within(np.swapaxes(C, 0, 1)[cand.T], radii + obj.max_edge + reach)
         return out
 
     def _boxes_apart(self, H, pairs) -> np.ndarray:
@@ -754,13 +754,33 @@ class CollisionWorld:
 
         Conservative: every surface point lies within the longest mesh edge of a vertex, so a point is
         "near" when its nearest vertex is within ``distance`` + that edge (all False without an object).
+        Exact for every point, with few k-d tree queries along a path: the distance to the nearest vertex is
+        1-Lipschitz, so every ``NEAR_STRIDE``-th point is queried and a point within the distance's slack of the
+        last queried one is decided by that bound; the undecided rest are queried.
         """
         P = np.atleast_2d(np.asarray(points, float))
         if self._obj is None:
             return np.zeros(len(P), bool)
-        reach = distance + self._obj.max_edge
-        d, _ = self._obj.tree.query(P, distance_upper_bound=reach * (1 + 1e-9) + 1e-12)  # farther: inf, not near
-        return d <= reach
+        return self._vertex_within(P, np.full(len(P), distance + self._obj.max_edge))
+
+    def _vertex_within(self, P: np.ndarray, limit: np.ndarray) -> np.ndarray:
+        """(n,) bool: the nearest object vertex of P[i] is within limit[i] (m), exactly. The distance to the
+        nearest vertex is 1-Lipschitz: every NEAR_STRIDE-th point is queried, a point whose distance to the last
+        queried one is within the slack is decided by that bound, and only the undecided rest are queried."""
+        assert self._obj is not None
+        tree = self._obj.tree
+        ref = np.arange(len(P)) // NEAR_STRIDE * NEAR_STRIDE
+        d_ref = np.zeros(len(P))
+        d_ref[::NEAR_STRIDE] = tree.query(P[::NEAR_STRIDE])[0]
+        gap = np.linalg.norm(P - P[ref], axis=1)
+        d_ref = d_ref[ref]
+        near = d_ref + gap <= limit - 1e-12
+        open_ = ~near & (d_ref - gap <= limit + 1e-12)
+        if open_.any():
+            lim = limit[open_]
+            d, _ = tree.query(P[open_], distance_upper_bound=float(lim.max()) * (1 + 1e-9) + 1e-12)  # farther: inf
+            near[open_] = d <= lim
+        return near
 
     def min_object_clearance(self, Q: ArrayLike) -> float:
         """min(object_clearance(q) for q in Q) (m; inf without object or configurations), computed in order of a

@@ -1,4 +1,5 @@
-"""Bounding-box separating-axis test and the batched kinematics kernels, against FCL and Pinocchio."""
+"""The cheap geometry of the collision world (bounding boxes, point distances, near-tissue test, clearance
+minimum) and the batched kinematics kernels, against FCL, the k-d tree and Pinocchio."""
 import fcl
 import numpy as np
 import pytest
@@ -141,3 +142,21 @@ def test_min_object_clearance_equals_the_minimum_over_configurations(cell):
     each = [world.object_clearance(q) for q in Q]
     assert world.min_object_clearance(Q) == min(each)
     assert world.min_object_clearance(Q[:0]) == np.inf
+
+
+def test_near_object_is_exact_along_paths_and_scattered_points(cell):
+    """The bounded near-tissue test equals the nearest-vertex rule at every point, dense paths and scattered ones."""
+    import trimesh
+
+    m = trimesh.creation.icosphere(3, 0.05)
+    m.apply_translation(np.asarray(cell.object_site) + [0, 0, 0.05])
+    world = CollisionWorld(cell.robot, cell.tool, object_mesh=m, table_z=cell.table_z)
+    rng = np.random.default_rng(8)
+    c = m.bounds.mean(axis=0)
+    walk = c + np.cumsum(rng.normal(0, 0.0004, (4000, 3)), axis=0) + [0, 0, 0.07]  # 0.4 mm steps over the top
+    P = np.vstack([walk, c + rng.uniform(-0.12, 0.12, (500, 3))])
+    d, edge = world.vertex_distance(P), float(m.edges_unique_length.max())
+    for dist in (0.005, 0.03, 0.06):
+        expect = d <= dist + edge
+        assert 0 < expect.mean() < 1
+        np.testing.assert_array_equal(world.near_object(P, dist), expect)

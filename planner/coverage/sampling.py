@@ -318,20 +318,20 @@ def _drop_redundant(hits, n_patches: int, areas: np.ndarray, min_owned: float) -
 
 
 def _gap_targets(mesh, index, todo: np.ndarray) -> np.ndarray:
-    """One face per connected gap region: the one nearest the region's area-weighted centroid (ties, e.g. two
-    mirror-image faces, to the lower face index: see :mod:`planner.coverage.ties`)."""
+    """One face per connected gap region (in face index order): the one nearest the region's area-weighted
+    centroid (ties, e.g. two mirror-image faces, to the lower face index: see :mod:`planner.coverage.ties`)."""
     reason = np.zeros(len(mesh.faces), np.int8)
     regions = uncovered_regions(mesh, todo, reason, index.areas)
     out = []
     for r in regions:
         d = np.linalg.norm(index.centers[r.face_ids] - r.center, axis=1)
         out.append(r.face_ids[argmin_stable(d)])
-    return np.asarray(out, np.int64)
+    return np.sort(np.asarray(out, np.int64))  # in face order: noise must not reorder mirror-image regions
 
 
 def _accept_candidates(index, h_new, targets, seen, hopeless) -> list:
-    """Greedy choice among gap-filling candidates by new area; records in ``hopeless`` (reason code)
-    the targets their own centred patch cannot see."""
+    """Greedy choice among gap-filling candidates by new area (returned in target order); records in
+    ``hopeless`` (reason code) the targets their own centred patch cannot see."""
     v = h_new.code == VALID
     new = v & ~seen[h_new.face]
     gain = np.bincount(h_new.patch[new], weights=index.areas[h_new.face[new]], minlength=len(targets))
@@ -358,4 +358,4 @@ def _accept_candidates(index, h_new, targets, seen, hopeless) -> list:
         if g >= 0.3 * gain[i]:
             accept.append(int(i))
             covered[h_new.face[fresh]] = True
-    return accept
+    return sorted(accept)  # in target order: mirror-image gaps gain alike, and noise must not swap their ids

@@ -35,7 +35,7 @@ def _roi(mesh, sphere, half_angle):
 @pytest.mark.parametrize("layout, half_angle, seeds", [("rows", None, 1), ("rings", 25, 3)])
 def test_patches_survive_15nm_vertex_noise(sphere, layout, half_angle, seeds):
     """Rows on a round region (the upper half sphere): the rows' side must not flip with the noise; rings on a
-    cap: gap-filling patches between mirror-image faces must not jump from one to the other."""
+    cap: gap-filling patches between mirror-image faces must not jump from one to the other, nor swap ids."""
     ref = sample_patches(sphere.mesh, roi=_roi(sphere.mesh, sphere, half_angle), layout=layout)
     c_ref = np.array([p.center for p in ref.patches])
     for seed in range(seeds):
@@ -46,6 +46,8 @@ def test_patches_survive_15nm_vertex_noise(sphere, layout, half_angle, seeds):
         assert abs(ps.report.coverage - ref.report.coverage) <= 1e-3
         d, _ = cKDTree(c_ref).query(np.array([p.center for p in ps.patches]))
         assert d.max() < 1e-6, f"patch centres moved by up to {d.max() * 1e3:.3f} mm"
+        same_id = np.linalg.norm(np.array([p.center for p in ps.patches]) - c_ref, axis=1)
+        assert same_id.max() < 1e-6, f"patches {np.flatnonzero(same_id >= 1e-6).tolist()} swapped places"
 
 
 def _approach_beside(sphere_obj, robot, tool, polar=0.5236, height=0.02):
@@ -102,3 +104,19 @@ def test_ompl_transition_is_the_same_under_microradian_noise():
         assert len(tr.waypoints) == len(ref.waypoints)
         assert np.abs(tr.waypoints[1:-1] - ref.waypoints[1:-1]).max() <= 1e-5
 
+
+
+def test_cap_plan_is_the_same_under_15nm_vertex_noise(sphere):
+    """A whole plan of a 25 deg cap and of the same cap with its vertices moved by up to 15 nm: the same patches
+    planned in the same order through the same kind of transitions, and cycle times within 1e-6 of each other."""
+    import planner
+
+    plans = []
+    for m in (sphere.mesh, _jittered(sphere.mesh, 0)):
+        plans.append(planner.plan_coverage(m, fov=0.010, overlap=0.2, roi=_roi(m, sphere, 25)))
+    a, b = plans
+    assert a.valid and b.valid and len(a.order) > 5
+    assert a.order == b.order
+    assert [(t.from_id, t.to_id, t.method, t.used) for t in a.transitions] == \
+        [(t.from_id, t.to_id, t.method, t.used) for t in b.transitions]
+    assert abs(a.cycle_time - b.cycle_time) <= 1e-6 * a.cycle_time, (a.cycle_time, b.cycle_time)

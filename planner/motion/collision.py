@@ -42,7 +42,7 @@ from robots.typing import ArrayLike
 
 from ..errors import PlanInputError, bad_input
 from .kinematics import frame_poses, joint_tables
-from .obb import half_extents, point_distance, separated
+from .obb import half_extents, pairs_close, point_distance, separated
 
 if TYPE_CHECKING:
     import trimesh
@@ -636,11 +636,7 @@ class CollisionWorld:
             g_sph = np.sqrt(np.sum((Ci - self._st_c) ** 2, axis=2)) - self._radii[self._ps_i] - res - self._st_r
             hit_st = np.where(self._ps_table, g_tab, g_sph) <= 0
         if len(self._pp_i):
-            d = np.sqrt(np.sum((C[:, self._pp_i] - C[:, self._pp_k]) ** 2, axis=2))
-            hit_self = d <= self._radii[self._pp_i] + self._radii[self._pp_k] + 2 * res
-            n, c = np.nonzero(hit_self)
-            apart = self._boxes_apart(H[n], c)
-            hit_self[n[apart], c[apart]] = False
+            hit_self = pairs_close(H[:min(first_bad, N)], self._pp_i, self._pp_k, self._radii, self._half_swept, 2 * res)
         return self._narrow_phase(H, hit_obj, hit_st, hit_self, -1 if first_bad == N else first_bad)
 
     def _narrow_phase(self, H, hit_obj, hit_st, hit_self, n_bad: int) -> int:

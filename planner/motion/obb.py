@@ -14,6 +14,7 @@ from __future__ import annotations
 from typing import TYPE_CHECKING
 
 import numpy as np
+from numba import njit
 
 if TYPE_CHECKING:
     from robots.tool import Shape
@@ -60,3 +61,50 @@ def point_distance(shape: Shape, H: np.ndarray, P: np.ndarray) -> np.ndarray:
         radial = np.maximum(np.hypot(p[:, 0], p[:, 1]) - d[0], 0.0)
         return np.hypot(radial, np.maximum(np.abs(p[:, 2]) - d[1] / 2, 0.0))
     return np.maximum(np.linalg.norm(p, axis=1) - d[0], 0.0)
+
+
+@njit(cache=True)
+def _apart(Ha, a, Hb, b):  # pragma: no cover - compiled
+    """:func:`separated` for one pair (poses (4, 4), half extents (3,))."""
+    R = np.empty((3, 3))
+    A = np.empty((3, 3))
+    t = np.empty(3)
+    for i in range(3):
+        t[i] = Ha[0, i] * (Hb[0, 3] - Ha[0, 3]) + Ha[1, i] * (Hb[1, 3] - Ha[1, 3]) + Ha[2, i] * (Hb[2, 3] - Ha[2, 3])
+        for j in range(3):
+            R[i, j] = Ha[0, i] * Hb[0, j] + Ha[1, i] * Hb[1, j] + Ha[2, i] * Hb[2, j]
+            A[i, j] = abs(R[i, j]) + SLACK
+    for i in range(3):
+        if abs(t[i]) > a[i] + A[i, 0] * b[0] + A[i, 1] * b[1] + A[i, 2] * b[2] + SLACK:
+            return True
+    for j in range(3):
+        if abs(t[0] * R[0, j] + t[1] * R[1, j] + t[2] * R[2, j]) > \
+                a[0] * A[0, j] + a[1] * A[1, j] + a[2] * A[2, j] + b[j] + SLACK:
+            return True
+    for i in range(3):
+        i1, i2 = (i + 1) % 3, (i + 2) % 3
+        for j in range(3):
+            j1, j2 = (j + 1) % 3, (j + 2) % 3
+            ra = a[i1] * A[i2, j] + a[i2] * A[i1, j]
+            rb = b[j1] * A[i, j2] + b[j2] * A[i, j1]
+            if abs(t[i2] * R[i1, j] - t[i1] * R[i2, j]) > ra + rb + SLACK:
+                return True
+    return False
+
+
+@njit(cache=True)
+def pairs_close(H, first, second, radii, half, gap):  # pragma: no cover - compiled
+    """(N, P) True where pair p (shapes first[p], second[p]) at configuration n may be within ``gap`` (m): their
+    bounding spheres (radii (K,)) come within it and their boxes (half extents (K, 3), already inflated) are not
+    separated. H (N, K, 4, 4) are the shapes' poses in RW."""
+    N, P = H.shape[0], first.shape[0]
+    out = np.zeros((N, P), np.bool_)
+    for n in range(N):
+        for p in range(P):
+            i, k = first[p], second[p]
+            dx = H[n, i, 0, 3] - H[n, k, 0, 3]
+            dy = H[n, i, 1, 3] - H[n, k, 1, 3]
+            dz = H[n, i, 2, 3] - H[n, k, 2, 3]
+            if np.sqrt(dx * dx + dy * dy + dz * dz) <= radii[i] + radii[k] + gap:
+                out[n, p] = not _apart(H[n, i], half[i], H[n, k], half[k])
+    return out

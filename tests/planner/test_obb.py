@@ -160,3 +160,21 @@ def test_near_object_is_exact_along_paths_and_scattered_points(cell):
         expect = d <= dist + edge
         assert 0 < expect.mean() < 1
         np.testing.assert_array_equal(world.near_object(P, dist), expect)
+
+
+def test_compiled_pair_test_equals_the_vectorised_one():
+    """pairs_close (compiled, per configuration and pair) = bounding spheres within the gap and boxes not separated."""
+    from planner.motion.obb import pairs_close
+
+    rng = np.random.default_rng(9)
+    N, K = 300, 5
+    H = _poses(rng, N * K, 0.1).reshape(N, K, 4, 4)
+    radii, half = rng.uniform(0.02, 0.08, K), rng.uniform(0.01, 0.05, (K, 3))
+    first, second = np.array([0, 0, 1, 2, 3]), np.array([1, 4, 3, 4, 4])
+    got = pairs_close(H, first, second, radii, half, 0.004)
+    d = np.linalg.norm(H[:, first][..., :3, 3] - H[:, second][..., :3, 3], axis=2)
+    n, p = np.nonzero(d <= radii[first] + radii[second] + 0.004)
+    expect = np.zeros((N, len(first)), bool)
+    expect[n, p] = ~separated(H[n, first[p]], half[first[p]], H[n, second[p]], half[second[p]])
+    assert 0.05 < expect.mean() < 0.95
+    np.testing.assert_array_equal(got, expect)

@@ -12,9 +12,15 @@ Every command that writes a folder goes through :class:`OutputFolder`:
   the folder and move the finished files into place at the end; in-place writers (stitch, whose
   fusion resumes after an interruption) claim their file names in the manifest before writing.
 
-A run killed at any point leaves nothing outside the output folder; the next run into the same
-folder removes its staging folder and, without ``--force``, continues or replaces the
-interrupted result (the manifest says ``"state": "running"``), but never a complete one.
+A staged commit first writes the manifest as its journal (``"state": "committing"``: the earlier
+entries, the new ones and the staging folder), then moves the earlier entries into the staging
+folder, the new ones into the folder, and marks the manifest ``"complete"``. A run killed before
+the journal leaves the earlier results as they were; one killed after it is finished by the next
+run (or the next :class:`OutputFolder` on the folder, even a refused one), which moves the rest of
+the new entries in: the folder holds the complete earlier results or the complete new ones, never
+a mix. A run killed at any point leaves nothing outside the output folder; the next run into the
+same folder removes its staging folder and, without ``--force``, continues or replaces an
+interrupted in-place result (``"state": "running"``), but never a complete one.
 """
 from __future__ import annotations
 
@@ -33,6 +39,7 @@ from robots.files import atomic_write_json
 MANIFEST = ".oct6d-manifest.json"
 LOCK = ".oct6d.lock"
 STAGING_PREFIX = ".oct6d-staging-"
+REPLACED = ".oct6d-replaced"  # inside a staging folder: the earlier entries a commit moved aside
 MANIFEST_SCHEMA = "oct6d.outputs/1"
 _OWN = (MANIFEST, LOCK)
 
@@ -48,6 +55,21 @@ def _holds(folder: Path, path: Path) -> bool:
 
 def _oct6d_entry(name: str) -> bool:
     return name in _OWN or name.startswith(STAGING_PREFIX) or (name.startswith(f".{MANIFEST}.") and name.endswith(".tmp"))
+
+
+def _safe_name(name) -> bool:
+    return isinstance(name, str) and bool(name) and "/" not in name and name not in (".", "..")
+
+
+def _journal(d: dict) -> dict | None:
+    """A committing manifest's ``commit`` record, or None when it is malformed."""
+    c = d.get("commit")
+    if not isinstance(c, dict) or not _safe_name(c.get("staging")) or not c["staging"].startswith(STAGING_PREFIX):
+        return None
+    lists = [c.get(k) for k in ("old", "new")]
+    if not all(isinstance(x, list) and all(_safe_name(n) for n in x) for x in lists):
+        return None
+    return {"staging": c["staging"], "old": lists[0], "new": lists[1]}
 
 
 def _remove(path: Path) -> None:
@@ -79,6 +101,7 @@ class OutputFolder:
         self._created = False
         self.staging: Path | None = None
         self._before_claim: dict | None = None  # the manifest a claim replaced (restored when the run is refused)
+        self._committing = False  # a commit's journal is written and its moves are not all done
 
     # ------------------------------------------------------------------ checks
     def _refuse(self, fix: str, value=None) -> OutputFolderError:
@@ -101,8 +124,14 @@ class OutputFolder:
         if parent is None or not parent.is_dir() or not os.access(parent, os.W_OK | os.X_OK):
             raise self._refuse(f"{parent} cannot be written (permissions or a read-only file system); "
                                "choose a writable folder")
+        if (p / LOCK).exists() and self._lock_fd is None:  # oct6d wrote here: finish what a killed run left
+            self._lock()
+            try:
+                self.recover()
+            finally:
+                self._unlock()
         if p.exists() and not self.force and self.staged:
-            if self.manifest().get("state") == "complete":
+            if self.manifest().get("state") in ("complete", "committing"):
                 raise self._refuse("it already holds the results of an earlier oct6d run; choose a new folder "
                                    f"or rerun with {self.force_flag} (replaces only what oct6d wrote there)")
             foreign = self.foreign_entries()
@@ -125,7 +154,11 @@ class OutputFolder:
             return {}
         if not isinstance(d, dict) or not isinstance(d.get("files"), list):
             return {}
-        d["files"] = [f for f in d["files"] if isinstance(f, str) and f and "/" not in f and f not in (".", "..")]
+        d["files"] = [f for f in d["files"] if _safe_name(f)]
+        if d.get("state") == "committing":
+            d["commit"] = _journal(d)
+            if d["commit"] is None:
+                d["state"] = "running"  # a journal that cannot be followed: an interrupted result, not a complete one
         return d
 
     # ------------------------------------------------------------------ life cycle
@@ -134,7 +167,7 @@ class OutputFolder:
         self._created = not self.path.exists()
         self.path.mkdir(parents=True, exist_ok=True)
         self._lock()
-        self.remove_stale()
+        self.recover()
         if self.staged:
             self.staging = self.path / f"{STAGING_PREFIX}{os.getpid()}"
             self.staging.mkdir()
@@ -144,7 +177,7 @@ class OutputFolder:
 
     def __exit__(self, exc_type, exc, tb) -> Literal[False]:
         try:
-            if self.staging is not None:
+            if self.staging is not None and not self._committing:  # an unfinished commit's staging is its journal's
                 shutil.rmtree(self.staging, ignore_errors=True)
             if isinstance(exc, Oct6dInputError) and self._before_claim is not None:
                 self._restore_manifest(self._before_claim)  # refused before writing: the folder is as it was
@@ -153,6 +186,14 @@ class OutputFolder:
         finally:
             self._unlock()
         return False
+
+    def recover(self) -> None:
+        """Finish a commit a killed run left (the manifest says ``committing``), then :meth:`remove_stale`.
+        Only called under the lock."""
+        m = self.manifest()
+        if m.get("state") == "committing":
+            self._roll_forward(m["commit"])
+        self.remove_stale()
 
     def remove_stale(self) -> None:
         """Remove what killed runs left: staging folders, and the temporary files of interrupted
@@ -191,9 +232,9 @@ class OutputFolder:
             self._lock_fd = None
 
     # ------------------------------------------------------------------ manifest
-    def _write_manifest(self, files, state: str) -> None:
-        atomic_write_json(self.path / MANIFEST, {"schema": MANIFEST_SCHEMA, "state": state,
-                                                 "files": sorted(set(files))}, fsync=True)
+    def _write_manifest(self, files, state: str, commit: dict | None = None) -> None:
+        d = {"schema": MANIFEST_SCHEMA, "state": state, "files": sorted(set(files))}
+        atomic_write_json(self.path / MANIFEST, d if commit is None else {**d, "commit": commit}, fsync=True)
 
     def _restore_manifest(self, before: dict) -> None:
         if before:
@@ -201,15 +242,18 @@ class OutputFolder:
         else:
             (self.path / MANIFEST).unlink(missing_ok=True)
 
+    def _refuse_clashes(self, names: Iterable[str]) -> None:
+        clash = sorted(set(names) & set(self.foreign_entries()))
+        if clash:
+            raise self._refuse(f"it holds {', '.join(clash)}, which oct6d did not write and would replace; "
+                               "move them away or choose another folder")
+
     def claim(self, names: Iterable[str]) -> None:
         """Record ``names`` (entries of the folder) as oct6d's before writing them.
 
         Refused (nothing written) when one of them exists and oct6d did not write it.
         """
-        clash = sorted(set(names) & set(self.foreign_entries()))
-        if clash:
-            raise self._refuse(f"it holds {', '.join(clash)}, which oct6d did not write and would replace; "
-                               "move them away or choose another folder")
+        self._refuse_clashes(names)
         if self._before_claim is None:
             self._before_claim = self.manifest()
         self._write_manifest(set(self.manifest().get("files", [])) | set(names), "running")
@@ -232,9 +276,27 @@ class OutputFolder:
         if self.staging is None:
             raise RuntimeError("commit() needs a staged OutputFolder inside its with block")
         names = sorted(os.listdir(self.staging), key=lambda n: (n in last, n))
-        self.claim(names)
-        self.remove_owned()
-        for n in names:
-            os.replace(self.staging / n, self.path / n)
-        self.complete(names)
+        self._refuse_clashes(names)
+        old = self.manifest().get("files", [])
+        journal = {"staging": self.staging.name, "old": old, "new": names}
+        self._write_manifest([*old, *names], "committing", journal)  # from here on the new results win
+        self._committing = True
+        self._roll_forward(journal)
+        self._committing = False
         return names
+
+    def _roll_forward(self, journal: dict) -> None:
+        """Move a commit's earlier entries aside and its new ones in, from wherever a killed run stopped;
+        then mark the manifest complete. Moving again what is already moved is a no-op."""
+        staging, new = self.path / journal["staging"], journal["new"]
+        aside = staging / REPLACED
+        aside.mkdir(parents=True, exist_ok=True)
+        for n in [*(o for o in journal["old"] if o not in new), *new]:
+            if n in new and not os.path.lexists(staging / n):
+                continue  # the new entry is in place already
+            if os.path.lexists(self.path / n):
+                os.replace(self.path / n, aside / n)
+            if n in new:
+                os.replace(staging / n, self.path / n)
+        self.complete(new)
+        shutil.rmtree(aside, ignore_errors=True)

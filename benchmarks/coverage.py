@@ -114,6 +114,8 @@ def public_cases():
     return [("README sphere", sphere_phantom(0.05).mesh, None),
             ("forearm r35 x 120", forearm(), None),
             ("bunny 100 mm", bunny, None),
+            ("bunny upright 100 mm", planner.load_mesh(bunny_on_site(shared / "bunny.ply", 0.10, upright=True), repair=True),
+             None),
             ("tissue phantom", tissue_phantom(0, resolution=0.001).mesh, None),
             ("sheet, 8 mm bumps", bumpy_sheet(), None)]
 

@@ -71,10 +71,12 @@ def bumpy_sheet(size: float = 0.10, bump_height: float = 0.008, n_bumps: int = 6
     return trimesh.Trimesh(V, _grid_faces(n, n)[:, ::-1], process=True)  # wound for normals up (+z)
 
 
-def bunny_on_site(path: PathLike, size: float = 0.10, site: ArrayLike | None = None) -> trimesh.Trimesh:
+def bunny_on_site(path: PathLike, size: float = 0.10, site: ArrayLike | None = None,
+                  upright: bool = False) -> trimesh.Trimesh:
     """The mesh at ``path`` (metres) scaled so that its largest extent is ``size`` (m), standing on the
-    table at ``site`` (lowest point on the table top, centred in x and y). Not repaired: planner.load_mesh
-    does that with ``repair=True``."""
+    table at ``site`` (lowest point on the table top, centred in x and y). ``upright``: turned +90 deg about
+    x first, so that a y-up scan (the Stanford bunny) stands on its feet; else it lies as scanned. Not
+    repaired: planner.load_mesh does that with ``repair=True``."""
     p = Path(path)
     if not p.is_file():
         raise bad_input(SimInputError, "mesh path", str(p), "give an existing mesh file (e.g. shared/data/bunny.ply)")
@@ -82,6 +84,8 @@ def bunny_on_site(path: PathLike, size: float = 0.10, site: ArrayLike | None = N
     if not isinstance(m, trimesh.Trimesh):
         raise bad_input(SimInputError, "mesh", str(p), "the file holds no triangle mesh")
     s = _site(site)
+    if upright:
+        m.apply_transform(trimesh.transformations.rotation_matrix(np.pi / 2, [1.0, 0.0, 0.0]))
     m.apply_scale(size / float(np.max(m.extents)))
     lo, hi = m.bounds
     m.apply_translation([s[0] - (lo[0] + hi[0]) / 2, s[1] - (lo[1] + hi[1]) / 2, s[2] - lo[2]])

@@ -75,11 +75,10 @@ def test_ridge_needs_added_patches():
 
 @pytest.fixture(scope="module")
 def bunny():
-    m = load_mesh(BUNNY, repair=True)
-    m.apply_transform(trimesh.transformations.rotation_matrix(np.pi / 2, [1, 0, 0]))  # scan is y-up
-    m.apply_scale(0.1 / max(m.extents))
-    m.apply_translation(np.r_[0.4, 0.0, 0.0] - np.r_[m.centroid[:2], m.bounds[0, 2]])
-    return m
+    """The bunny range scan standing on its feet, 100 mm, repaired, on the object site."""
+    from sim.surfaces import bunny_on_site
+
+    return load_mesh(bunny_on_site(BUNNY, 0.10, upright=True), repair=True)
 
 
 def test_bunny_refused_without_repair():
@@ -120,3 +119,45 @@ def test_layouts_on_a_flat_sheet():
     assert (rows.layout, rings.layout) == ("rows", "rings") and auto.layout in ("rows", "rings")
     with pytest.raises(Exception, match="layout"):
         sample_patches(m, layout="spiral")
+
+
+#: the top of the upright bunny's head between its ears (RW, m), part of the area its plan loses
+HEAD_TOP = np.array([0.3419, -0.0053, 0.0604])
+
+
+def test_upright_bunny_lost_area_is_proven(bunny):
+    """The upright bunny (100 mm, on the object site) plans to 92.9 % of its ROI, valid, and the 558 mm^2 it loses
+    are proven lost by the planner (benchmarks/coverage.py --public --only "bunny upright"; the whole plan takes
+    ~10 min, beyond a test's budget): 95 % is out of reach of the probe's pose set. Here a part of that area,
+    51 mm^2 of the head's top between the ears: every pose of the planner's own pose set (turns, tilts, standoffs,
+    fields) that sees one of its faces fails, the lens against the object, and so does the full robot wherever
+    IK reaches those poses."""
+    import robots
+    from planner import api
+    from planner.coverage import DEFAULT_DEPTH_OFFSET
+    from planner.coverage.poseset import face_poses
+    from planner.motion.reach import CollisionCache
+    from planner.search import Searcher, explain_loss
+    from planner.settings import CollisionSettings, MotionLimits, PoseSetSettings, TimingSettings
+
+    s = api.setup(bunny, "6d", robots.default_cell(), None, MotionLimits(), TimingSettings())
+    world = api.build_world(bunny, s, CollisionSettings(), 0)
+    poses = PoseSetSettings()  # the set plan_coverage searches
+    searcher = Searcher(MeshIndex.build(bunny), s.tool.oct, s.robot, s.tool, CollisionCache(world), poses, 0.010)
+    faces = np.flatnonzero(np.linalg.norm(bunny.triangles_center - HEAD_TOP, axis=1) < 0.004)
+    assert bunny.area_faces[faces].sum() > 40e-6 and bunny.face_normals[faces, 2].min() > 0.8  # an upward patch
+    p = explain_loss(searcher, faces, DEFAULT_DEPTH_OFFSET)
+    assert p.proven.all() and len(p.free) == 0 and (p.seen_by > 0).all() and p.poses > 1000
+    assert set(p.reason) == {"collision: tool/scanhead_lens vs object"}
+    assert list(p.pairs) == ["tool/scanhead_lens vs object"]
+    checked = 0
+    for f in faces[np.argsort(-p.seen_by)[:2]]:
+        P = face_poses(searcher.index, f, poses.face_tilts, 8, 4, [(0.0, 0.0)], (0.0022,), DEFAULT_DEPTH_OFFSET)
+        hits = face_visibility(searcher.index, P.H, s.tool.oct, np.array([f]))
+        seen = hits.patch[(hits.code == VALID) & (hits.face == f)]
+        ik = s.robot.ik_batch(P.H[seen], tool=s.tool)
+        for i in range(len(seen)):
+            for q in ik.q[i, :int(ik.count[i])]:
+                assert ("tool/scanhead_lens", "object") in world.collisions(q)
+                checked += 1
+    assert checked > 0

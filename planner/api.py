@@ -401,15 +401,17 @@ def time_plan(con: Connected, beams: Beams, patches: list[Patch], s: Setup, worl
     """Stage time: home, then for each scan its toppra-timed transition, the descent along the beam, the dwell
     and the retract, then back home; marks the used transitions."""
     parts: list[JointTrajectory] = []
+    durations: list[float] = []
     lim = timing_limits(s.lim)
     times: dict[str, list[float]] = {"arrive": [], "scan": [], "leave": []}
     nodes = [HOME, *con.kept, HOME]
 
     def add(seg):
         parts.append(seg)
+        durations.append(seg.duration)
 
     def now() -> float:
-        return float(sum(p.duration for p in parts))
+        return float(sum(durations))
 
     for k, path in enumerate(con.paths):
         seg, slowdown, corner_stops = _segment(path, world, lim, s.jac, near)

@@ -93,7 +93,8 @@ def _apart(Ha, a, Hb, b):  # pragma: no cover - compiled
 
 
 @njit(cache=True)
-def pairs_close(H, first, second, radii, half, gap):  # pragma: no cover - compiled
+def pairs_close(H: np.ndarray, first: np.ndarray, second: np.ndarray, radii: np.ndarray, half: np.ndarray,
+                gap: float) -> np.ndarray:  # pragma: no cover - compiled
     """(N, P) True where pair p (shapes first[p], second[p]) at configuration n may be within ``gap`` (m): their
     bounding spheres (radii (K,)) come within it and their boxes (half extents (K, 3), already inflated) are not
     separated. H (N, K, 4, 4) are the shapes' poses in RW."""

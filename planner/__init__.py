@@ -29,7 +29,7 @@ from .coverage import (
 from .coverage.overlap import PlacementError, auto_overlap
 from .errors import PlanError, PlanInputError
 from .export import plan_waypoints, read_waypoints, write_waypoints
-from .losses import Loss, LossReason
+from .losses import Infeasibility, Loss, LossReason, Reason
 from .motion import CollisionWorld, JointTrajectory, PlannedPose, ValidationReport, validate_trajectory
 from .plan import PLAN_SCHEMA, CoveragePlan, PlannedPatch, load_plan, save_plan
 from .rapid import (
@@ -103,6 +103,8 @@ __all__ = [
     "validate_trajectory",
     "Loss",
     "LossReason",
+    "Infeasibility",
+    "Reason",
     "CollisionSettings",
     "MotionLimits",
     "PoseSetSettings",

@@ -4,6 +4,10 @@ Face-level reasons say why one A-scan does not see the surface validly (coverage
 reasons say why no pose of a patch's pose set can be used (reach, collision, motion). A
 :class:`Loss` is a reason with the evidence taken over the whole pose set: the colliding pair,
 the joint at its limit, how far out of reach.
+
+A plan as a whole is judged in the same terms: :class:`Infeasibility` is the kind of a reason a
+plan is NOT FEASIBLE (:func:`planner.feasibility_report`) or may not be exported
+(:func:`planner.plan_checks.plan_problems`); a :class:`Reason` is that kind with its message.
 """
 from __future__ import annotations
 
@@ -93,3 +97,45 @@ def count_by_reason(losses: Iterable[Loss]) -> dict[str, int]:
     for loss in losses:
         out[loss.reason.value] = out.get(loss.reason.value, 0) + 1
     return dict(sorted(out.items(), key=lambda kv: -kv[1]))
+
+
+class Infeasibility(str, enum.Enum):
+    """The kind of a reason a plan is NOT FEASIBLE or is not exported (the value is a stable code for files).
+
+    The message of its :class:`Reason` says what exactly (figures, patch ids, joints).
+    """
+
+    # the verdict of planner.report.feasibility_report
+    NO_REACHABLE_PATCH = "no_reachable_patch"
+    VALIDATION_FAILED = "validation_failed"
+    COVERAGE_BELOW_REQUIRED = "coverage_below_required"
+    UNREACHABLE_PATCHES = "unreachable_patches"
+    JOINT_LIMITS = "joint_limits"
+    APPROACH_RETRACT = "approach_retract"
+    # the re-validation of a plan before export (planner.plan_checks)
+    DWELL = "dwell"
+    SCAN_TIMES = "scan_times"
+    NO_JOINT_SOLUTION = "no_joint_solution"
+    PATCH_JOINT_LIMITS = "patch_joint_limits"
+    NO_TRAJECTORY = "no_trajectory"
+    TRAJECTORY_JOINT_LIMITS = "trajectory_joint_limits"
+    VELOCITY_LIMIT = "velocity_limit"
+    ACCELERATION_LIMIT = "acceleration_limit"
+    NO_APPROACH_RECORD = "no_approach_record"
+    APPROACH_RECORD_SHAPE = "approach_record_shape"
+    APPROACH_JOINT_LIMITS = "approach_joint_limits"
+    OFF_HOME_OR_APPROACH = "off_home_or_approach"
+
+    def __str__(self) -> str:
+        return self.value
+
+
+@dataclass(frozen=True)
+class Reason:
+    """One reason a plan is NOT FEASIBLE or is not exported: its kind and the message shown to users."""
+
+    kind: Infeasibility
+    message: str
+
+    def __str__(self) -> str:
+        return self.message

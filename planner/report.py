@@ -30,8 +30,9 @@ import numpy as np
 
 from robots.files import atomic_write_bytes
 
-from .cycle import cycle_parts
+from .cycle import CycleParts, cycle_parts
 from .errors import PlanInputError, bad_input
+from .losses import Infeasibility, Reason
 from .plan import CoveragePlan
 
 if TYPE_CHECKING:
@@ -54,7 +55,9 @@ class FeasibilityReport:
     """Can the plan run, and what will it cost.
 
     feasible : validation passed, at least one patch planned, coverage >= min_coverage.
-    reasons : why not feasible (empty when feasible).
+    reasons : why not feasible, in words (empty when feasible); reason_codes : the
+        :class:`planner.losses.Infeasibility` kind of each reason, in the same order (``typed_reasons``
+        pairs them as :class:`planner.losses.Reason`).
     coverage : fraction of the ROI area seen validly by the planned patches (None without a mesh
         and ROI area); coverage_all_patches : the same for every sampled patch (from planning).
     patches_total, patches_planned ; unreachable : [{"id", "reason", "detail"}] (detail: the evidence, e.g.
@@ -100,6 +103,18 @@ class FeasibilityReport:
     beam_segments: list = field(default_factory=list)
     beam_segments_valid: int = 0
     beam_segments_total: int = 0
+    reason_codes: list = field(default_factory=list)
+
+    def __post_init__(self) -> None:
+        if len(self.reason_codes) != len(self.reasons):
+            raise ValueError(f"{len(self.reason_codes)} reason codes for {len(self.reasons)} reasons: give the "
+                             "planner.losses.Infeasibility kind of every reason")
+        self.reason_codes = [Infeasibility(k) for k in self.reason_codes]
+
+    @property
+    def typed_reasons(self) -> list[Reason]:
+        """The reasons with their kinds, as :class:`planner.losses.Reason` (``str()`` of one is its message)."""
+        return [Reason(k, m) for k, m in zip(self.reason_codes, self.reasons)]
 
     @property
     def min_joint_margin_rad(self) -> float:
@@ -108,6 +123,7 @@ class FeasibilityReport:
     def to_dict(self) -> dict:
         d = asdict(self)
         d["schema"] = "oct6d.feasibility/1"
+        d["reason_codes"] = [k.value for k in self.reason_codes]
         d["min_joint_margin_rad"] = self.min_joint_margin_rad
         d["data_gib"] = self.data_bytes / 2 ** 30
         return d
@@ -172,6 +188,33 @@ def joint_margins(plan: CoveragePlan, robot: Robot, dt: float = 0.01) -> np.ndar
     return np.minimum(Q - robot.q_min, robot.q_max - Q).min(axis=0)
 
 
+def _verdict(plan: CoveragePlan, robot: Robot, coverage: float | None, min_coverage: float, margins: np.ndarray,
+             cyc: CycleParts) -> list[Reason]:
+    """Why ``plan`` is not feasible (empty when it is): the report's own checks, then the export re-validation."""
+    from .plan_checks import plan_reasons
+
+    failures = [] if plan.validation is None else list(plan.validation.failures)
+    out = []
+    if len(plan.order) == 0:
+        out.append(Reason(Infeasibility.NO_REACHABLE_PATCH, "no patch is reachable"))
+    if not plan.valid:
+        out.append(Reason(Infeasibility.VALIDATION_FAILED, "the plan failed its validation: " + "; ".join(failures[:3])))
+    if coverage is not None and coverage < min_coverage:
+        out.append(Reason(Infeasibility.COVERAGE_BELOW_REQUIRED,
+                          f"coverage {100 * coverage:.1f} % is below the required {100 * min_coverage:.0f} %"))
+    if coverage is None and plan.unreachable and min_coverage >= 1.0:
+        out.append(Reason(Infeasibility.UNREACHABLE_PATCHES, f"{len(plan.unreachable)} patches are unreachable"))
+    if np.any(margins < 0):
+        out.append(Reason(Infeasibility.JOINT_LIMITS, "the trajectory leaves the joint limits"))
+    out += [r for r in plan_reasons(plan, robot) if r.kind is not Infeasibility.VALIDATION_FAILED]
+    bad = [sg for sg in cyc.segments if not sg.valid]
+    if bad:
+        out.append(Reason(Infeasibility.APPROACH_RETRACT, f"{len(bad)} of {len(cyc.segments)} approach / retract "
+                          f"segments fail their check (patch {', '.join(str(sg.id) for sg in bad[:5])}): "
+                          f"{bad[0].problems[0]}"))
+    return out
+
+
 def feasibility_report(plan: CoveragePlan, robot: Robot | None = None, mesh: trimesh.Trimesh | None = None, spec: OctSpec | None = None,
                        min_coverage: float = DEFAULT_MIN_COVERAGE) -> FeasibilityReport:
     """Feasibility figures of ``plan``; ``mesh`` (the planned surface, metres) enables area coverage.
@@ -209,29 +252,12 @@ def feasibility_report(plan: CoveragePlan, robot: Robot | None = None, mesh: tri
     by_reason: dict[str, int] = {}
     for _, r in plan.unreachable:
         by_reason[r] = by_reason.get(r, 0) + 1
-    reasons = []
-    if n_planned == 0:
-        reasons.append("no patch is reachable")
-    if not plan.valid:
-        reasons.append("the plan failed its validation: " + "; ".join(failures[:3]))
-    if coverage is not None and coverage < min_coverage:
-        reasons.append(f"coverage {100 * coverage:.1f} % is below the required {100 * min_coverage:.0f} %")
-    if coverage is None and plan.unreachable and min_coverage >= 1.0:
-        reasons.append(f"{len(plan.unreachable)} patches are unreachable")
-    if np.any(margins < 0):
-        reasons.append("the trajectory leaves the joint limits")
-    from .plan_checks import plan_problems
-
-    reasons += [p for p in plan_problems(plan, robot) if not p.startswith("the plan failed its validation")]
     cyc = cycle_parts(plan, robot)
-    bad = [sg for sg in cyc.segments if not sg.valid]
-    if bad:
-        reasons.append(f"{len(bad)} of {len(cyc.segments)} approach / retract segments fail their check (patch "
-                       f"{', '.join(str(sg.id) for sg in bad[:5])}): {bad[0].problems[0]}")
+    verdict = _verdict(plan, robot, coverage, min_coverage, margins, cyc)
     total = int(cov_info.get("patches_total", len(plan.patches)))
     return FeasibilityReport(
-        feasible=not reasons, reasons=reasons, coverage=coverage,
-        coverage_all_patches=cov_info.get("coverage"), min_coverage=float(min_coverage),
+        feasible=not verdict, reasons=[r.message for r in verdict], reason_codes=[r.kind for r in verdict],
+        coverage=coverage, coverage_all_patches=cov_info.get("coverage"), min_coverage=float(min_coverage),
         patches_total=total, patches_planned=n_planned,
         unreachable=[{"id": int(i), "reason": loss.reason.value, "detail": str(loss)} for i, loss in plan.losses],
         lost_area_m2_by_reason=dict((cov_info.get("pose_search") or {}).get("lost_area_m2_by_reason", {})),
@@ -557,9 +583,9 @@ def report_html(plan: CoveragePlan, report: FeasibilityReport, scene: dict, figu
     cmax = max(scene["counts"]) if scene["counts"] else 1
     scene = dict(scene, palette=_palette(cmax + 1))
     scene_json = json.dumps(scene, separators=(",", ":")).replace("</", "<\\/")
+    items = "".join(f"<li data-code='{r.kind.value}'>{e(r.message)}</li>" for r in report.typed_reasons)
     verdict = ("<div class='ok'><b>FEASIBLE</b></div>" if report.feasible else
-               "<div class='bad'><b>NOT FEASIBLE</b><ul>" + "".join(f"<li>{e(r)}</li>" for r in report.reasons)
-               + "</ul></div>")
+               f"<div class='bad'><b>NOT FEASIBLE</b><ul>{items}</ul></div>")
     pct = "n/a" if report.coverage is None else f"{100 * report.coverage:.1f} %"
 
     def clr(v):

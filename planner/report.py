@@ -6,7 +6,8 @@
 clearance to the object (from the plan's independent validation), joint-limit
 margins along the trajectory, cycle time (motion + acquisition) and the data
 volume to expect (one uint8 volume of ``n_y * n_x * n_z`` bytes per patch:
-512^3 = 128 MiB).
+512^3 = 128 MiB). Each reason of a NOT FEASIBLE verdict has its kind
+(:class:`planner.losses.Infeasibility`, ``FeasibilityReport.reason_codes``) beside its message.
 
 :func:`write_report` writes ``report.html`` (no network needed: a small
 hand-written canvas viewer and the PNG figures are embedded; no WebGL, so it
@@ -198,7 +199,8 @@ def _verdict(plan: CoveragePlan, robot: Robot, coverage: float | None, min_cover
     if len(plan.order) == 0:
         out.append(Reason(Infeasibility.NO_REACHABLE_PATCH, "no patch is reachable"))
     if not plan.valid:
-        out.append(Reason(Infeasibility.VALIDATION_FAILED, "the plan failed its validation: " + "; ".join(failures[:3])))
+        out.append(Reason(Infeasibility.VALIDATION_FAILED,
+                          "the plan failed its validation: " + "; ".join(failures[:3])))
     if coverage is not None and coverage < min_coverage:
         out.append(Reason(Infeasibility.COVERAGE_BELOW_REQUIRED,
                           f"coverage {100 * coverage:.1f} % is below the required {100 * min_coverage:.0f} %"))

@@ -27,6 +27,7 @@ import numpy as np
 
 from ..errors import PlanError, PlanInputError, bad_input
 from .kinematics import ProbeKinematics
+from .reachability import parametrize
 from .trajectory import JointTrajectory, peak_abs, rest_to_rest_spline
 
 if TYPE_CHECKING:
@@ -164,6 +165,52 @@ def near_grid(mask: np.ndarray) -> np.ndarray:
     return out
 
 
+def _squared_speed_bounds(dqs: np.ndarray, lim: Limits, bounds: np.ndarray | None) -> np.ndarray:
+    """(N+1, 2) bounds on the squared path speed at the grid points from the path derivative ``dqs`` (N+1, dof)
+    and the joint velocity bounds ``bounds`` (N+1, dof, 2), or ``lim.v`` everywhere if None, as toppra's joint
+    velocity constraints compute them."""
+    from toppra._CythonUtils import _create_velocity_constraint, _create_velocity_constraint_varying
+
+    dqs = np.ascontiguousarray(dqs, float)
+    if bounds is None:
+        xb = _create_velocity_constraint(dqs, np.column_stack([-lim.v, lim.v]))[2]
+    else:
+        xb = _create_velocity_constraint_varying(dqs, np.ascontiguousarray(bounds, float))[2]
+    xb = np.asarray(xb)
+    return np.column_stack([xb[:, 1], -xb[:, 0]])
+
+
+def _toppra(path, grid: np.ndarray, lim: Limits, bounds: np.ndarray | None, n_waypoints: int
+            ) -> tuple[np.ndarray, np.ndarray]:
+    """(grid points, path speeds) by toppra (seidel solver) with the constraints of :func:`parametrize`
+    (``bounds`` as in :func:`_squared_speed_bounds`); raises PlanError when it finds no parametrisation."""
+    import toppra.algorithm as algo
+    import toppra.constraint as constraint
+
+    cons = [_box_constraint("a", tuple(map(float, lim.a)))]
+    if bounds is None:
+        cons.append(_box_constraint("v", tuple(map(float, lim.v))))
+    else:
+        at = {float(x): i for i, x in enumerate(grid)}
+        vgrid = bounds[:, :, 1]
+
+        def vlim(s):  # the bounds at a grid point (toppra asks there), piecewise linear in s between
+            i = at.get(float(s))
+            if i is not None:
+                return bounds[i]
+            v = np.array([np.interp(s, grid, vgrid[:, j]) for j in range(vgrid.shape[1])])
+            return np.column_stack([-v, v])
+
+        cons.append(constraint.JointVelocityConstraintVarying(vlim))
+    inst = algo.TOPPRA(cons, path, gridpoints=grid, solver_wrapper="seidel")
+    inst.compute_parameterization(0.0, 0.0)
+    pd = inst.problem_data
+    if pd.sd_vec is None or not np.all(np.isfinite(pd.sd_vec)):
+        raise PlanError(f"toppra found no time parametrisation (return code {pd.return_code}) for a path of "
+                        f"{n_waypoints} waypoints; check that the limits are consistent")
+    return np.asarray(pd.gridpoints), np.maximum(np.asarray(pd.sd_vec), 0.0)
+
+
 def time_path(waypoints: ArrayLike, lim: Limits, jac: ProbeKinematics | None = None, check_dt: float = CHECK_DT, max_rescale: int = 8, near: Callable[[np.ndarray], np.ndarray] | None = None
               ) -> tuple[JointTrajectory, TimingInfo]:
     """Rest-to-rest time-optimal trajectory along the joint-space path through ``waypoints`` (k, 6).
@@ -173,45 +220,28 @@ def time_path(waypoints: ArrayLike, lim: Limits, jac: ProbeKinematics | None = N
     bool (n,)) restricts it to configurations with the probe near the tissue (default: everywhere).
     Returns (JointTrajectory, TimingInfo). Raises PlanError when toppra finds no parametrisation.
     """
-    import toppra.algorithm as algo
-    import toppra.constraint as constraint
-
     path, W = _path(waypoints)
     if path is None:
         raise bad_input(PlanInputError, "waypoints", np.asarray(waypoints).tolist()[:3],
                         "a path needs two distinct configurations; skip zero-length moves")
     n_grid = int(min(400, 60 + 20 * (len(W) - 1)))
     grid = np.linspace(0.0, 1.0, n_grid)
-    cons = [_box_constraint("a", tuple(map(float, lim.a)))]
+    dqs = path(grid, 1)
     if lim.cartesian_speed is not None and jac is not None:
-        qs, dqs = path(grid), path(grid, 1)
+        qs = path(grid)
         rate = probe_speeds(jac, qs, dqs)  # m per unit s
         sd_cart = lim.cartesian_speed / np.maximum(rate, 1e-9)
         if near is not None:
             sd_cart = np.where(near_grid(near(qs)), sd_cart, np.inf)
         with np.errstate(invalid="ignore"):
             vgrid = np.minimum(lim.v[None, :], np.nan_to_num(np.abs(dqs) * sd_cart[:, None], nan=np.inf) + 1e-9)
-
-        bounds = np.stack([-vgrid, vgrid], axis=2)  # (grid, 6, 2)
-        at = {float(x): i for i, x in enumerate(grid)}
-
-        def vlim(s):  # the bounds at a grid point (toppra asks there), piecewise linear in s between
-            i = at.get(float(s))
-            if i is not None:
-                return bounds[i]
-            v = np.array([np.interp(s, grid, vgrid[:, j]) for j in range(6)])
-            return np.column_stack([-v, v])
-
-        cons.append(constraint.JointVelocityConstraintVarying(vlim))
+        bounds: np.ndarray | None = np.stack([-vgrid, vgrid], axis=2)  # (grid, 6, 2)
     else:
-        cons.append(_box_constraint("v", tuple(map(float, lim.v))))
-    inst = algo.TOPPRA(cons, path, gridpoints=grid, solver_wrapper="seidel")
-    inst.compute_parameterization(0.0, 0.0)
-    pd = inst.problem_data
-    if pd.sd_vec is None or not np.all(np.isfinite(pd.sd_vec)):
-        raise PlanError(f"toppra found no time parametrisation (return code {pd.return_code}) for a path of "
-                        f"{len(W)} waypoints; check that the limits are consistent")
-    gs, sd = np.asarray(pd.gridpoints), np.maximum(np.asarray(pd.sd_vec), 0.0)
+        bounds = None
+    sd = parametrize(dqs, path(grid, 2), lim.a, _squared_speed_bounds(dqs, lim, bounds), grid)
+    gs = grid
+    if sd is None:  # a stage problem infeasible: toppra itself, with its retries and failure report
+        gs, sd = _toppra(path, grid, lim, bounds, len(W))
     dt = np.diff(gs) / np.maximum(0.5 * (sd[:-1] + sd[1:]), 1e-9)
     t = np.concatenate([[0.0], np.cumsum(dt)])
     q = path(gs)

@@ -28,7 +28,7 @@ import numpy as np
 from ..errors import PlanError, PlanInputError, bad_input
 from .kinematics import ProbeKinematics
 from .reachability import parametrize
-from .trajectory import JointTrajectory, peak_abs, rest_to_rest_spline
+from .trajectory import JointTrajectory, cubic_spline, peak_abs, rest_to_rest_spline
 
 if TYPE_CHECKING:
     from robots.robot import Robot
@@ -101,21 +101,21 @@ def _box_constraint(kind: str, limits: tuple[float, ...]):
     return constraint.JointVelocityConstraint(bounds)
 
 
-def _path(waypoints):
-    import toppra as ta
-
+def _path(waypoints) -> tuple[JointTrajectory | None, np.ndarray, np.ndarray]:
+    """(natural cubic spline through the distinct waypoints in chord-length parameter s in [0, 1], or None for
+    fewer than two; s at the waypoints; the waypoints)."""
     W = np.asarray(waypoints, float)
     seg = np.max(np.abs(np.diff(W, axis=0)), axis=1)
     keep = np.concatenate([[True], seg > 1e-12])
     W = W[keep]
     if len(W) < 2:
-        return None, W
+        return None, np.zeros(len(W)), W
     ss = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(W, axis=0), axis=1))])
     ss /= ss[-1]
     if len(W) == 2:
         W = np.vstack([W[0], 0.5 * (W[0] + W[1]), W[1]])
         ss = np.array([0.0, 0.5, 1.0])
-    return ta.SplineInterpolator(ss, W, bc_type="natural"), W
+    return cubic_spline(ss, W, natural=True), ss, W
 
 
 def _edge_speeds(traj: JointTrajectory, jac, near, t: np.ndarray, inside: np.ndarray) -> np.ndarray:
@@ -220,7 +220,7 @@ def time_path(waypoints: ArrayLike, lim: Limits, jac: ProbeKinematics | None = N
     bool (n,)) restricts it to configurations with the probe near the tissue (default: everywhere).
     Returns (JointTrajectory, TimingInfo). Raises PlanError when toppra finds no parametrisation.
     """
-    path, W = _path(waypoints)
+    path, ss, W = _path(waypoints)
     if path is None:
         raise bad_input(PlanInputError, "waypoints", np.asarray(waypoints).tolist()[:3],
                         "a path needs two distinct configurations; skip zero-length moves")
@@ -241,7 +241,9 @@ def time_path(waypoints: ArrayLike, lim: Limits, jac: ProbeKinematics | None = N
     sd = parametrize(dqs, path(grid, 2), lim.a, _squared_speed_bounds(dqs, lim, bounds), grid)
     gs = grid
     if sd is None:  # a stage problem infeasible: toppra itself, with its retries and failure report
-        gs, sd = _toppra(path, grid, lim, bounds, len(W))
+        import toppra as ta
+
+        gs, sd = _toppra(ta.SplineInterpolator(ss, W, bc_type="natural"), grid, lim, bounds, len(W))
     dt = np.diff(gs) / np.maximum(0.5 * (sd[:-1] + sd[1:]), 1e-9)
     t = np.concatenate([[0.0], np.cumsum(dt)])
     q = path(gs)

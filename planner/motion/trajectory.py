@@ -4,7 +4,9 @@
 ``traj(t, 1)`` velocities (rad/s), ``traj(t, 2)`` accelerations (rad/s^2) for a
 scalar or an array of times, and ``traj.duration`` (s). It stores the
 breakpoints and the polynomial coefficients exactly (scipy PPoly layout), so a
-trajectory written to JSON and read back evaluates bit-for-bit the same.
+trajectory written to JSON and read back evaluates bit-for-bit the same. Evaluation is a compiled kernel that
+gives scipy PPoly's values bit for bit; splines (:func:`cubic_spline`) solve scipy CubicSpline's system,
+equal to it to rounding.
 """
 from __future__ import annotations
 
@@ -13,7 +15,9 @@ from dataclasses import dataclass, field
 from typing import TYPE_CHECKING
 
 import numpy as np
-from scipy.interpolate import CubicSpline, PPoly
+from numba import njit
+from scipy.interpolate import CubicSpline
+from scipy.special import poch
 
 from ..errors import PlanInputError, bad_input
 
@@ -32,8 +36,7 @@ class JointTrajectory:
 
     breakpoints: np.ndarray
     coefficients: np.ndarray
-    _pp: PPoly = field(init=False, repr=False, compare=False)
-    _derivs: dict[int, PPoly] = field(init=False, repr=False, compare=False)
+    _derivs: dict[int, np.ndarray] = field(init=False, repr=False, compare=False)
 
     def __post_init__(self):
         x = np.ascontiguousarray(self.breakpoints, dtype=np.float64)
@@ -46,8 +49,7 @@ class JointTrajectory:
                             f"expected (order+1, {x.size - 1}, dof) finite PPoly coefficients")
         object.__setattr__(self, "breakpoints", x)
         object.__setattr__(self, "coefficients", c)
-        object.__setattr__(self, "_pp", PPoly(c, x, extrapolate=False))
-        object.__setattr__(self, "_derivs", {})
+        object.__setattr__(self, "_derivs", {0: c})
 
     @property
     def duration(self) -> float:
@@ -65,14 +67,13 @@ class JointTrajectory:
         """
         if order not in (0, 1, 2, 3):
             raise bad_input(PlanInputError, "order", order, "use 0 (position), 1 (velocity), 2 (acceleration) or 3")
-        t = np.clip(np.asarray(t, dtype=np.float64), self.breakpoints[0], self.breakpoints[-1])
-        if order == 0:
-            return self._pp(t)
-        pp = self._derivs.get(order)
-        if pp is None:
-            pp = self._pp.derivative(order)
-            self._derivs[order] = pp
-        return pp(t)
+        t = np.asarray(t, dtype=np.float64)
+        c = self._derivs.get(order)
+        if c is None:
+            c = self._derivs[order] = derivative_coefficients(self.coefficients, order)
+        out = np.empty((t.size, c.shape[2]))
+        _evaluate(self.breakpoints, c, np.ascontiguousarray(t.reshape(-1)), out)
+        return out.reshape(t.shape + (c.shape[2],))
 
     def to_dict(self) -> dict:
         return {"kind": "ppoly", "breakpoints": self.breakpoints.tolist(),
@@ -86,14 +87,129 @@ class JointTrajectory:
         return cls(np.asarray(d["breakpoints"], float), np.asarray(d["coefficients"], float))
 
 
+def derivative_coefficients(c: np.ndarray, nu: int) -> np.ndarray:
+    """PPoly coefficients of the ``nu``-th derivative (scipy PPoly.derivative's, bit for bit)."""
+    c2 = c[:-nu].copy() if nu else c.copy()
+    if c2.shape[0] == 0:
+        c2 = np.zeros((1,) + c2.shape[1:])
+    c2 *= poch(np.arange(c2.shape[0], 0, -1), nu)[:, None, None]
+    return c2
+
+
+@njit(cache=True)
+def _evaluate(x, c, t, out):  # pragma: no cover - compiled
+    """out[m] = the piecewise polynomial (breakpoints x, scipy PPoly coefficients c) at t[m] clipped to
+    [x[0], x[-1]] (NaN at NaN): scipy's interval rule (x[i] <= t < x[i+1], the last interval closed) and its
+    power sums, term by term in the same order, so the values are scipy PPoly's bit for bit."""
+    n = x.shape[0] - 1
+    k = c.shape[0]
+    dof = c.shape[2]
+    i = 0
+    for m in range(t.shape[0]):
+        tv = t[m]
+        if tv != tv:
+            out[m, :] = np.nan
+            continue
+        tv = min(max(tv, x[0]), x[n])
+        if tv == x[n]:
+            i = n - 1
+        elif not (x[i] <= tv < x[i + 1]):
+            lo, hi = 0, n - 1
+            if tv >= x[i]:
+                lo = i
+            else:
+                hi = i
+            while lo < hi:
+                mid = (lo + hi) // 2
+                if tv < x[mid]:
+                    hi = mid
+                elif tv >= x[mid + 1]:
+                    lo = mid + 1
+                else:
+                    lo = mid
+                    break
+            i = lo
+        s = tv - x[i]
+        for j in range(dof):
+            out[m, j] = 0.0
+        z = 1.0
+        for kp in range(k):
+            for j in range(dof):
+                out[m, j] = out[m, j] + c[k - kp - 1, i, j] * z
+            if kp < k - 1:
+                z *= s
+
+
+@njit(cache=True)
+def _spline(x, y, natural):  # pragma: no cover - compiled
+    """PPoly coefficients (4, n-1, dof) of the cubic spline through y (n, dof) at x (n,), n >= 3: zero second
+    derivative at both ends (natural) or zero first derivative (clamped). scipy CubicSpline's tridiagonal
+    system for the knot slopes and its coefficient formulas, solved by elimination without pivoting (the
+    system is diagonally dominant)."""
+    n, dof = y.shape
+    dx = x[1:] - x[:-1]
+    slope = np.empty((n - 1, dof))
+    for i in range(n - 1):
+        for j in range(dof):
+            slope[i, j] = (y[i + 1, j] - y[i, j]) / dx[i]
+    lower = np.zeros(n)  # row i: lower[i] s[i-1] + diag[i] s[i] + upper[i] s[i+1] = b[i]
+    diag = np.empty(n)
+    upper = np.zeros(n)
+    b = np.empty((n, dof))
+    for i in range(1, n - 1):
+        lower[i], diag[i], upper[i] = dx[i], 2 * (dx[i - 1] + dx[i]), dx[i - 1]
+        for j in range(dof):
+            b[i, j] = 3 * (dx[i] * slope[i - 1, j] + dx[i - 1] * slope[i, j])
+    if natural:
+        diag[0], upper[0] = 2 * dx[0], dx[0]
+        diag[n - 1], lower[n - 1] = 2 * dx[n - 2], dx[n - 2]
+        for j in range(dof):
+            b[0, j] = 3 * (y[1, j] - y[0, j])
+            b[n - 1, j] = 3 * (y[n - 1, j] - y[n - 2, j])
+    else:
+        diag[0], diag[n - 1] = 1.0, 1.0
+        for j in range(dof):
+            b[0, j] = 0.0
+            b[n - 1, j] = 0.0
+    for i in range(1, n):  # forward elimination
+        w = lower[i] / diag[i - 1]
+        diag[i] = diag[i] - w * upper[i - 1]
+        for j in range(dof):
+            b[i, j] = b[i, j] - w * b[i - 1, j]
+    sl = np.empty((n, dof))
+    for j in range(dof):
+        sl[n - 1, j] = b[n - 1, j] / diag[n - 1]
+    for i in range(n - 2, -1, -1):
+        for j in range(dof):
+            sl[i, j] = (b[i, j] - upper[i] * sl[i + 1, j]) / diag[i]
+    c = np.empty((4, n - 1, dof))
+    for i in range(n - 1):
+        for j in range(dof):
+            t = (sl[i, j] + sl[i + 1, j] - 2 * slope[i, j]) / dx[i]
+            c[0, i, j] = t / dx[i]
+            c[1, i, j] = (slope[i, j] - sl[i, j]) / dx[i] - t
+            c[2, i, j] = sl[i, j]
+            c[3, i, j] = y[i, j]
+    return c
+
+
+def cubic_spline(x: ArrayLike, y: ArrayLike, natural: bool = False) -> JointTrajectory:
+    """Cubic spline through ``y`` (k, dof) at increasing ``x`` (k,), from x = 0: natural (zero second derivative
+    at both ends) or clamped (at rest at both ends), as scipy's CubicSpline computes it (to rounding)."""
+    x = np.ascontiguousarray(x, float)
+    y = np.ascontiguousarray(y, float)
+    if y.ndim != 2 or y.shape[0] != x.size or y.shape[0] < 2:
+        raise bad_input(PlanInputError, "q.shape", y.shape, f"expected ({x.size}, dof) with at least 2 rows")
+    if x.size < 3:  # a single piece: scipy's two-point spline
+        cs = CubicSpline(x, y, axis=0, bc_type="natural" if natural else "clamped")
+        return JointTrajectory(cs.x, cs.c)
+    return JointTrajectory(x, _spline(x, y, natural))
+
+
 def rest_to_rest_spline(times: ArrayLike, q: ArrayLike) -> JointTrajectory:
     """Cubic spline through ``q`` (k, dof) at ``times`` (k,) s with zero velocity at both ends."""
     times = np.asarray(times, float)
-    q = np.asarray(q, float)
-    if q.ndim != 2 or q.shape[0] != times.size or q.shape[0] < 2:
-        raise bad_input(PlanInputError, "q.shape", q.shape, f"expected ({times.size}, dof) with at least 2 rows")
-    cs = CubicSpline(times - times[0], q, axis=0, bc_type="clamped")
-    return JointTrajectory(cs.x, cs.c)
+    return cubic_spline(times - times[0], q)
 
 
 def dwell(q: ArrayLike, duration: float) -> JointTrajectory:

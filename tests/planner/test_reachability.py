@@ -52,7 +52,7 @@ def test_parametrisation_equals_toppra(cell, monkeypatch):
         slow, _ = timing.time_path(W, lim, jac, near=near)
         monkeypatch.undo()
         (sd_fast,), (sd_toppra,) = speeds["fast"], speeds["toppra"]
-        assert np.max(np.abs(sd_fast - sd_toppra)) <= 1e-12 * np.max(sd_toppra)
+        assert np.max(np.abs(sd_fast - sd_toppra)) <= 1e-10 * np.max(sd_toppra)
         assert abs(fast.duration - slow.duration) <= 1e-9 * slow.duration
 
 

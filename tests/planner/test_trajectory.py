@@ -1,0 +1,40 @@
+"""JointTrajectory evaluation and splines against scipy: PPoly values bit for bit, CubicSpline to rounding."""
+import numpy as np
+from scipy.interpolate import CubicSpline, PPoly
+
+from planner.motion.trajectory import JointTrajectory, concatenate, cubic_spline, dwell
+
+
+def test_evaluation_equals_scipy_ppoly_bit_for_bit():
+    rng = np.random.default_rng(0)
+    for n in (2, 3, 17, 240):
+        x = np.concatenate([[0.0], np.cumsum(rng.uniform(1e-3, 0.5, n - 1))])
+        cs = CubicSpline(x, rng.normal(size=(n, 6)), bc_type="clamped")
+        for traj in (JointTrajectory(cs.x, cs.c), concatenate([dwell(cs(0.0), 0.4), JointTrajectory(cs.x, cs.c)]),
+                     JointTrajectory(cs.x, cs.c[1:])):  # a quadratic too
+            pp = PPoly(traj.coefficients, traj.breakpoints, extrapolate=False)
+            d = traj.duration
+            for t in (rng.uniform(-0.1, d + 0.1, 500), np.arange(0.0, d + 1e-3, 1e-3), traj.breakpoints,
+                      np.array(0.3 * d), np.array([[np.nan, 0.0], [d, 2 * d]])):
+                for order in (0, 1, 2, 3):
+                    ref = (pp if order == 0 else pp.derivative(order))(np.clip(t, 0.0, d))
+                    got = traj(t, order)
+                    assert got.shape == ref.shape
+                    assert np.array_equal(got, ref, equal_nan=True)
+
+
+def test_cubic_spline_equals_scipy_to_rounding():
+    rng = np.random.default_rng(1)
+    for n in (2, 3, 4, 60, 400):
+        dt = rng.uniform(1e-3, 0.05, n - 1)
+        dt[0] *= 30  # toppra-like: long first and last intervals (slow at rest)
+        dt[-1] *= 50
+        x = np.concatenate([[0.0], np.cumsum(dt)])
+        y = np.cumsum(rng.normal(size=(n, 6)) * 0.1, axis=0)
+        t = np.linspace(0.0, x[-1], 2000)
+        for natural in (False, True):
+            ours = cubic_spline(x, y, natural)
+            ref = CubicSpline(x, y, bc_type="natural" if natural else "clamped")
+            for order in (0, 1, 2):
+                r = ref(t, order)
+                assert np.max(np.abs(ours(t, order) - r)) <= 1e-11 * max(np.max(np.abs(r)), 1.0)

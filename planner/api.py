@@ -12,7 +12,7 @@ import dataclasses
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, replace
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -74,6 +74,7 @@ class Setup:
     dwell: float
     lim: Limits
     jac: ProbeKinematics | None  # q -> (3, 6) probe Jacobian (m/rad); None: no Cartesian limit
+    object_body: Any = None  # the object mesh's FCL body, built by the placement check (for the world)
 
 
 @dataclass
@@ -182,7 +183,7 @@ def setup(mesh: trimesh.Trimesh, strategy: str, cell: Cell | None, tool: Tool | 
 
         cell = robots.default_cell()
     robot = cell.robot
-    check_object_placement(robot, mesh, getattr(cell, "table_z", None))  # on the table, clear of the base
+    body = check_object_placement(robot, mesh, getattr(cell, "table_z", None))  # on the table, clear of the base
     tool = tool if tool is not None else cell.tool
     dwell = float(tool.oct.acquisition_time if timing.dwell is None else timing.dwell)
     if not (np.isfinite(dwell) and dwell > 0):
@@ -196,7 +197,7 @@ def setup(mesh: trimesh.Trimesh, strategy: str, cell: Cell | None, tool: Tool | 
                             f"limits above the robot's own ({np.round(robots_own, 3).tolist()}) contradict it; "
                             "give values <= the robot's, or use speed_scale")
     jac = probe_jacobian(robot, tool.H_og) if timing.cartesian_speed is not None else None
-    return Setup(cell, robot, tool, dwell, lim, jac)
+    return Setup(cell, robot, tool, dwell, lim, jac, body)
 
 
 def sample(mesh: trimesh.Trimesh, fov: float, overlap: float, roi: RoiLike, strategy: str, spec: OctSpec, patches: PatchSet | Sequence[Patch] | None = None, depth_offset: float | None = None) -> Sampled:
@@ -215,12 +216,14 @@ def sample(mesh: trimesh.Trimesh, fov: float, overlap: float, roi: RoiLike, stra
 
 
 def build_world(mesh: trimesh.Trimesh, s: Setup, collision: CollisionSettings, seed: int) -> CollisionWorld:
-    """The collision world of the cell with the object mesh."""
+    """The collision world of the cell with the object mesh (``s`` from :func:`setup` of the same mesh: its FCL body
+    is reused)."""
     cell = s.cell
     return CollisionWorld(s.robot, s.tool, object_mesh=mesh, table_z=getattr(cell, "table_z", None),
                           obstacles=tuple(getattr(cell, "obstacles", ())), margin=collision.margin,
                           cell_margin=collision.cell_margin, resolution=collision.resolution,
-                          flange=s.robot.flange_frame, seed=seed, obstacle_meshes=_obstacle_meshes(cell))
+                          flange=s.robot.flange_frame, seed=seed, obstacle_meshes=_obstacle_meshes(cell),
+                          object_body=s.object_body)
 
 
 def line_cache(world: CollisionWorld, s: Setup, approach: ApproachSettings, poses: PoseSetSettings) -> LineCache:

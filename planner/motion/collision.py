@@ -150,12 +150,13 @@ def base_overlaps(robot: Robot, bodies: Any) -> dict:
     return out
 
 
-def check_object_placement(robot: Robot, mesh: trimesh.Trimesh, table_z: float | None) -> None:
+def check_object_placement(robot: Robot, mesh: trimesh.Trimesh, table_z: float | None) -> fcl.CollisionObject:
     """Refuse an object mesh below the table top or through the robot's base, before any planning (PlanInputError
-    with the numbers)."""
+    with the numbers). Returns the mesh's FCL body (for ``CollisionWorld(object_body=)``)."""
     check_above_table(mesh, table_z)
     obj = fcl.CollisionObject(mesh_bvh(mesh.vertices, mesh.faces), fcl.Transform())
     _refuse_overlaps({}, base_overlaps(robot, [("the object mesh", obj)]), 0)
+    return obj
 
 
 def _refuse_overlaps(touching: dict, base: dict, n_configs: int) -> None:
@@ -247,16 +248,18 @@ def _cell_bodies(table_z: float | None, obstacles, obstacle_meshes, cell_margin:
     return cell
 
 
-def _object_index(mesh, table_z: float | None) -> _ObjectIndex:
-    """The object mesh (refused when it reaches below the table top) as an FCL body with its broad phase."""
+def _object_index(mesh, table_z: float | None, body: fcl.CollisionObject | None = None) -> _ObjectIndex:
+    """The object mesh (refused when it reaches below the table top) as an FCL body (``body`` if given: the
+    mesh's own, e.g. from :func:`check_object_placement`) with its broad phase."""
     from scipy.spatial import cKDTree
 
     check_above_table(mesh, table_z)
     lo, hi = np.asarray(mesh.bounds, float)
     v = np.asarray(mesh.vertices, float)
     e = np.asarray(mesh.edges_unique_length, float) if len(mesh.faces) else np.zeros(1)
-    return _ObjectIndex(fcl.CollisionObject(mesh_bvh(mesh.vertices, mesh.faces), fcl.Transform()),
-                        0.5 * (lo + hi), 0.5 * float(np.linalg.norm(hi - lo)), cKDTree(v), v,
+    if body is None:
+        body = fcl.CollisionObject(mesh_bvh(mesh.vertices, mesh.faces), fcl.Transform())
+    return _ObjectIndex(body, 0.5 * (lo + hi), 0.5 * float(np.linalg.norm(hi - lo)), cKDTree(v), v,
                         np.asarray(mesh.faces, np.int64), np.asarray(mesh.vertex_faces, np.int64), float(e.max()))
 
 
@@ -274,11 +277,12 @@ class CollisionWorld:
     margin, cell_margin, resolution : metres, see the module docstring.
     flange : name of the frame the tool is mounted on.
     seed : seed of the sampling that finds always-touching pairs.
+    object_body : the FCL body of ``object_mesh`` if already built (:func:`check_object_placement` returns it).
     """
 
     def __init__(self, robot, tool=None, object_mesh=None, table_z=None, obstacles=(), margin=DEFAULT_MARGIN,
                  cell_margin=DEFAULT_CELL_MARGIN, resolution=DEFAULT_RESOLUTION, flange="flange", seed=0,
-                 obstacle_meshes=()):
+                 obstacle_meshes=(), object_body=None):
         _check_clearances(margin, cell_margin, resolution)
         self.robot = robot
         self.margin = float(margin)
@@ -303,7 +307,7 @@ class CollisionWorld:
         cell = _cell_bodies(table_z, obstacles, obstacle_meshes, self.cell_margin)
         self.static = cell.static
         self._static_mesh = cell.mesh_indices
-        self._obj = _object_index(object_mesh, table_z) if object_mesh is not None else None
+        self._obj = _object_index(object_mesh, table_z, object_body) if object_mesh is not None else None
         self.object = self._obj.body if self._obj is not None else None
 
         self._shape_tables()

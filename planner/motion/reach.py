@@ -157,6 +157,21 @@ def inverse_condition(robot: Robot, q: ArrayLike, frame: str = "flange") -> floa
     return float(s[-1] / s[0])
 
 
+def inverse_conditions(robot: Robot, Q: ArrayLike, frame: str = "flange") -> np.ndarray:
+    """(N,) :func:`inverse_condition` of each configuration Q (N, n), the same values: the same Jacobians, their
+    singular values in one batched call."""
+    import pinocchio as pin
+
+    Q = robot.check_q(np.atleast_2d(np.asarray(Q, float)))
+    if not len(Q):
+        return np.zeros(0)
+    model, data, fid = robot.model, robot.create_data(), robot.frame_id(frame)
+    J = np.stack([pin.computeFrameJacobian(model, data, q, fid, pin.LOCAL_WORLD_ALIGNED) for q in Q])
+    J[:, :3] /= SINGULAR_LENGTH
+    s = np.linalg.svd(J, compute_uv=False)
+    return s[:, -1] / s[:, 0]
+
+
 def rotation_samples(tolerance: float, n_angles: int) -> np.ndarray:
     """Rotations (rad) about the beam within +-tolerance: 0 first, then symmetric pairs (the single-normal
     pose set: no symmetric turns, no tilt)."""
@@ -329,7 +344,7 @@ def solve_pose_set(poses: ScanPose, fov: float, fov_max: float, robot: Robot, to
     counts["ik"] = len(q)
     if len(q) == 0:
         return Candidates(*none, _empty_loss(ik.reasons, poses, robot, tool), counts, fov)
-    cond = np.array([inverse_condition(robot, qi) for qi in q])
+    cond = inverse_conditions(robot, q)
     ok = np.flatnonzero(cond >= singular_threshold)
     counts["not_singular"] = int(ok.size)
     if ok.size == 0:

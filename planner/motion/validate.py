@@ -183,9 +183,11 @@ def _clearances(world, t, Q, moving, scan_times, scan_q, dwell: float, n_clearan
     pick_scan = np.unique(np.linspace(0, len(scan_q) - 1, min(n_clearance, len(scan_q))).astype(int)) \
         if len(scan_q) else np.zeros(0, int)
     scan_cl = world.min_object_clearance(scan_q[pick_scan])
-    in_scan = np.zeros(len(t), bool)
-    for ts in scan_times:
-        in_scan |= (t >= ts - 1e-9) & (t <= ts + dwell + 1e-9)
+    in_scan = np.zeros(len(t), bool)  # ts - 1e-9 <= t <= ts + dwell + 1e-9 for some scan (t is increasing)
+    starts = np.searchsorted(t, np.asarray(scan_times, float) - 1e-9, side="left")
+    ends = np.searchsorted(t, np.asarray(scan_times, float) + dwell + 1e-9, side="right")
+    for a, b in zip(starts, ends):
+        in_scan[a:b] = True
     motion_idx = np.flatnonzero(moving & ~in_scan)
     pick = motion_idx[np.linspace(0, len(motion_idx) - 1, min(n_clearance, len(motion_idx))).astype(int)] \
         if len(motion_idx) else np.zeros(0, int)

@@ -38,3 +38,12 @@ def test_cubic_spline_equals_scipy_to_rounding():
             for order in (0, 1, 2):
                 r = ref(t, order)
                 assert np.max(np.abs(ours(t, order) - r)) <= 1e-11 * max(np.max(np.abs(r)), 1.0)
+
+
+def test_batched_inverse_conditions_equal_single():
+    import robots
+    from planner.motion.reach import inverse_condition, inverse_conditions
+
+    r = robots.default_cell().robot
+    Q = np.random.default_rng(2).uniform(r.q_min, r.q_max, (200, 6))
+    assert np.array_equal(inverse_conditions(r, Q), [inverse_condition(r, q) for q in Q])

@@ -122,21 +122,29 @@ def _solutions(robot, tool, H) -> list[np.ndarray]:
 
 
 def _line_joints(robot, tool, H, q_scan, offsets, singular_threshold: float):
-    """(q (m, 6), None) on the scan configuration's branch, or (None, what failed in words)."""
-    from .reach import inverse_condition
+    """(q (m, 6), None) on the scan configuration's branch, or (None, what failed in words): the first pose back
+    along the beam out of reach, off the branch (a joint step above MAX_JOINT_STEP) or near a singularity."""
+    from .reach import inverse_conditions
 
     out = [np.asarray(q_scan, float)]
+    stop = None  # (pose index, reason) of the first pose out of reach or off the branch
     for i, sols in enumerate(_solutions(robot, tool, H[1:]), start=1):
         back = f"{1000 * offsets[i]:.1f} mm back along the beam"
         if len(sols) == 0:
-            return None, f"out of reach or outside the joint limits {back}"
+            stop = i, f"out of reach or outside the joint limits {back}"
+            break
         jump = np.abs(np.asarray(sols) - out[-1]).max(axis=1)
         k = int(np.argmin(jump))
         if jump[k] > MAX_JOINT_STEP:
-            return None, f"the arm would change configuration {back} (joint step {np.degrees(jump[k]):.1f} deg)"
-        if inverse_condition(robot, sols[k], robot.flange_frame) < singular_threshold:
-            return None, f"the arm passes near a singularity {back}"
+            stop = i, f"the arm would change configuration {back} (joint step {np.degrees(jump[k]):.1f} deg)"
+            break
         out.append(np.asarray(sols[k], float))
+    singular = np.flatnonzero(inverse_conditions(robot, np.array(out[1:]).reshape(-1, 6), robot.flange_frame)
+                              < singular_threshold)
+    if singular.size:  # poses before any stop: the first failure along the line
+        return None, f"the arm passes near a singularity {1000 * offsets[int(singular[0]) + 1]:.1f} mm back along the beam"
+    if stop is not None:
+        return None, stop[1]
     return np.array(out), None
 
 

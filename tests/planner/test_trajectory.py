@@ -1,4 +1,5 @@
-"""JointTrajectory evaluation and splines against scipy: PPoly values bit for bit, CubicSpline to rounding."""
+"""JointTrajectory evaluation and splines against scipy (PPoly values bit for bit, CubicSpline to rounding); the
+batched IK conditioning against the single one."""
 import numpy as np
 from scipy.interpolate import CubicSpline, PPoly
 

@@ -135,11 +135,17 @@ def validate_trajectory(traj: JointTrajectory, world: CollisionWorld, lim: Limit
     failures += [failure] if failure else []
     rest = np.vstack([scan_q, np.zeros((0, 6)) if extra_rest is None else np.asarray(extra_rest, float)])
     rest = rest if len(rest) else Q[:1]
-    for q in rest:
-        n_checks += 1
+    start = 0  # the rest configurations in order, batched (limits are the samples' check): the first collision
+    while start < len(rest):
+        k = world.configs_free(rest[start:])
+        n_checks += len(rest) - start if k < 0 else k + 1
+        if k < 0:
+            break
+        q = rest[start + k]
         if world.in_collision(q):
             failures.append(f"collision / margin violation {world.collisions(q, first_only=True)} at a rest configuration")
             break
+        start += k + 1  # only outside the joint limits
     motion_cl, scan_cl = _clearances(world, t, Q, moving, scan_times, scan_q, dwell, n_clearance, extra_rest)
     if world.object is not None:
         if motion_cl < world.margin - 1e-9:

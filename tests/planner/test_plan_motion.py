@@ -323,3 +323,24 @@ def test_object_clearance_equals_full_mesh_distance(cell, sphere, world):
     rng = np.random.default_rng(2)
     for q in np.clip(q0 + rng.normal(0, 0.05, (8, 6)), r.q_min, r.q_max):
         assert world.object_clearance(q) == pytest.approx(world.clearance(q)["object"], abs=1e-12)
+
+
+def test_validation_reports_the_first_colliding_rest_configuration(cell, sphere, world):
+    """Rest configurations are checked in one batch: one outside the joint limits (the samples' check) is passed
+    over, the first colliding one is reported, and the check count is the configurations up to it."""
+    from planner.motion.trajectory import dwell
+    from planner.motion.validate import validate_trajectory
+
+    r = cell.robot
+    p = _pose_above(cell, sphere)
+    q0 = next(q for q in r.ik(p.H_o_rw, tool=cell.tool).solutions if not world.in_collision(q))
+    rng = np.random.default_rng(3)
+    bad = next(q for q in np.clip(q0 + rng.normal(0, 0.15, (200, 6)), r.q_min, r.q_max) if world.in_collision(q))
+    outside = q0.copy()
+    outside[0] = r.q_max[0] + 0.1
+    lim = make_limits(r.v_max, r.a_max)
+    free = validate_trajectory(dwell(q0, 1.0), world, lim, [0.0], [q0], 1.0, extra_rest=np.vstack([outside, q0]))
+    assert free.valid and free.n_collision_checks >= 3
+    rep = validate_trajectory(dwell(q0, 1.0), world, lim, [0.0], [q0], 1.0, extra_rest=np.vstack([outside, bad, q0]))
+    assert [f for f in rep.failures if "at a rest configuration" in f]
+    assert rep.n_collision_checks == free.n_collision_checks  # q0, outside, bad: as many as q0, outside, q0

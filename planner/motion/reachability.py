@@ -16,7 +16,8 @@ exactly one stage at a time:
   safeguards (x_(i+1) lowered by max(1e-8, 0.01 %) then clamped into the controllable set).
 
 These are toppra's problem and rules (same discretisation, bounds and safeguards), so the parametrisation is
-toppra's with its seidel solver up to rounding. Whenever a stage problem is infeasible, where toppra would
+toppra's with its seidel solver up to rounding (toppra's stage objectives also carry a 1e-9 u term, which can
+move its bounds on x by about 1e-9 |u| at most; the projection here gives the exact range). Whenever a stage problem is infeasible, where toppra would
 retry or fail with its own messages, :func:`parametrize` reports failure and the caller runs toppra itself.
 """
 from __future__ import annotations

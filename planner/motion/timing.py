@@ -6,7 +6,8 @@ optionally a Cartesian speed limit (m/s) on the probe point (the OCT frame origi
 is near the tissue (``near``; plan_coverage: nearest object-mesh vertex within ``near_tissue`` = 30 mm),
 imposed on the grid intervals that touch the near zone (:func:`near_grid`).
 
-toppra solves on a grid of path points; we then interpolate the grid (t_i, q(s_i)) with a cubic
+TOPP-RA (:mod:`planner.motion.reachability`, compiled; toppra itself where a stage problem is infeasible)
+solves on a grid of path points; we then interpolate the grid (t_i, q(s_i)) with a cubic
 spline that is at rest at both ends. Between grid points toppra's solution, and more so the spline,
 can exceed the limits, so every timed segment is checked — joint velocity and acceleration exactly
 (the peaks of each cubic piece), the probe speed sampled every ``check_dt`` (1 ms) — and, when any

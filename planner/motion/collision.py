@@ -115,6 +115,11 @@ def mesh_bvh(vertices: ArrayLike, faces: ArrayLike) -> fcl.BVHModel:
     return m
 
 
+#: An object clearance query builds a BVH of the candidate triangles only when they are fewer than this fraction
+#: of the mesh (the closest point is on one of them: the whole mesh's BVH gives the same distance)
+COMPACT_FRACTION = 0.05
+
+
 #: How far (m) the object mesh may reach below the table top (meshing noise) before it is refused.
 TABLE_TOLERANCE = 0.001
 
@@ -828,10 +833,15 @@ class CollisionWorld:
             return ub - obj.max_edge
         target = obj.body
         if ub > 0:  # not touching: a BVH of the few candidate triangles is much cheaper to query than the whole mesh
-            faces = np.unique(obj.vertex_faces[d <= ub + obj.max_edge].ravel())
-            tri = obj.faces[faces[faces >= 0]]
-            used, local = np.unique(tri, return_inverse=True)  # only the vertices these triangles use
-            target = fcl.CollisionObject(mesh_bvh(obj.vertices[used], local.reshape(tri.shape)), fcl.Transform())
+            vf = obj.vertex_faces[d <= ub + obj.max_edge].ravel()
+            keep = np.zeros(len(obj.faces), bool)  # the candidate faces, in face order (np.unique's set, by marks)
+            keep[vf[vf >= 0]] = True
+            if keep.sum() < COMPACT_FRACTION * len(keep):  # else building the BVH costs more than querying the mesh's
+                tri = obj.faces[keep]
+                used = np.zeros(len(obj.vertices), bool)  # only the vertices these triangles use, renumbered in order
+                used[tri.ravel()] = True
+                local = np.cumsum(used) - 1
+                target = fcl.CollisionObject(mesh_bvh(obj.vertices[used], local[tri]), fcl.Transform())
         return self._dist(self._sync(k, "nominal"), target)
 
     def _dist(self, a, b) -> float:

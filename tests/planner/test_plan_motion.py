@@ -315,8 +315,13 @@ def test_batched_checks_agree_with_single_checks(cell, sphere, world):
         assert k == (int(expect[0]) if expect.size else -1)
 
 
-def test_object_clearance_equals_full_mesh_distance(cell, sphere, world):
-    """The local-patch distance query returns exactly FCL's distance to the whole mesh (``clearance``)."""
+@pytest.mark.parametrize("fraction", [0.05, 0.0, 1.0])
+def test_object_clearance_equals_full_mesh_distance(cell, sphere, world, fraction, monkeypatch):
+    """The local-patch distance query returns exactly FCL's distance to the whole mesh (``clearance``), with the
+    candidate triangles' own BVH (fraction 1: always) or the whole mesh's (fraction 0: always)."""
+    import planner.motion.collision as collision
+
+    monkeypatch.setattr(collision, "COMPACT_FRACTION", fraction)
     r = cell.robot
     p = _pose_above(cell, sphere, 0.2)
     q0 = next(q for q in r.ik(p.H_o_rw, tool=cell.tool).solutions if not world.in_collision(q))

@@ -184,7 +184,9 @@ def compare_kinematics(mesh, cell, roi, name, before=None):
     print(f"{'':>18s}  target <= 3 s end to end: {'met' if c_o <= 3 else 'NOT met'} on CPU time ({c_o:.2f} s),"
           f" {'met' if w_o <= 3 else 'NOT met'} on wall time ({w_o:.2f} s) at load {os.getloadavg()[0]:.1f}")
     st = ours.stage_times
-    print(f"{'':>18s}  ours by stage (wall): " + ", ".join(f"{k[:-2]} {v:.2f}" for k, v in st.items() if k != "total_s"))
+    print(f"{'':>18s}  ours by stage (s, wall / CPU): " + ", ".join(
+        f"{k[:-2]} {v:.2f} / {st.get(k[:-2] + '_cpu_s', float('nan')):.2f}" for k, v in st.items()
+        if not k.endswith("_cpu_s") and k != "total_s"))
     if before:
         compare_revision(ours, w_o, c_o, before)
 
@@ -302,7 +304,7 @@ def main():
     lim = make_limits(cell.robot.v_max, cell.robot.a_max)
     ratios = []
     for tr in plan.transitions:
-        if tr.used and tr.method == "straight":
+        if tr.used and tr.method == "straight" and min(tr.from_id, tr.to_id) >= 0:  # patch to patch (-1: home)
             T = analytic_straight(plan.patch(tr.from_id).q, plan.patch(tr.to_id).q, lim.v, lim.a)
             ratios.append(tr.duration / T)
     if ratios:

@@ -524,12 +524,14 @@ def plan_coverage(mesh: trimesh.Trimesh, fov: float = 0.010, overlap: float | st
     """
     stage: dict[str, float] = {}
     t_all = t0 = time.perf_counter()
+    c_all = c0 = time.process_time()
 
-    def lap(name):
-        nonlocal t0
-        now = time.perf_counter()
+    def lap(name):  # wall time "<stage>_s" and this process's CPU time "<stage>_cpu_s"
+        nonlocal t0, c0
+        now, cpu = time.perf_counter(), time.process_time()
         stage[name] = now - t0
-        t0 = now
+        stage[name[:-2] + "_cpu_s"] = cpu - c0
+        t0, c0 = now, cpu
 
     s = setup(mesh, strategy, cell, tool, limits, timing)
     overlap = resolve_overlap(overlap, fov, placement)
@@ -555,6 +557,7 @@ def plan_coverage(mesh: trimesh.Trimesh, fov: float = 0.010, overlap: float | st
     rep = validate(timed, con, beams, reach, s, world, timing, near, approach.distance)
     lap("validate_s")
     stage["total_s"] = time.perf_counter() - t_all
+    stage["total_cpu_s"] = time.process_time() - c_all
     settings = {**settings_dict(collision, poses, limits, timing, approach), "seed": seed,
                 "excluded_pairs": [list(p) for p in world.excluded_pairs]}
     plan = assemble(mesh, sampled, reach, con, timed, rep, ordering, s, settings, fov, overlap, strategy, stage, search,

@@ -252,7 +252,8 @@ class CoveragePlan:
     transitions : every transition tried (:class:`planner.motion.transitions.TransitionRecord`).
     validation : the independent check (:class:`planner.motion.ValidationReport`), None if not run.
     settings : planning parameters used (by settings group).
-    stage_times : wall time per planning stage (s).
+    stage_times : wall time (``<stage>_s``) and this process's CPU time (``<stage>_cpu_s``) per planning stage
+        and in total (s).
     approach : the home configuration and the approach / retract along the beam of every scan pose
         (:class:`planner.motion.approach.Approach`), None for plans made without them.
     """

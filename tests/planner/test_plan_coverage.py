@@ -74,6 +74,9 @@ def test_plan_json_round_trip_of_real_plan(cap_plan, tmp_path):
     t = np.linspace(0, plan.cycle_time, 777)
     np.testing.assert_array_equal(back.trajectory(t), plan.trajectory(t))
     assert back.order == plan.order and back.valid
+    st = back.stage_times  # wall and CPU time per stage, with their totals
+    stages = [k for k in st if k.endswith("_s") and not k.endswith("_cpu_s")]
+    assert "timing_s" in stages and all(st[k[:-2] + "_cpu_s"] >= 0 for k in stages)
 
 
 def test_obstacle_between_two_groups_goes_around(cell):

@@ -14,7 +14,7 @@ Baselines measured in the same run:
 * collision checks: our world (numpy bounding-sphere / k-d tree broad phase, FCL only for close pairs,
   lazy transforms; one at a time and batched with vectorised FK) vs a naive loop calling FCL on every
   pair with fresh transforms, same verdicts;
-* timing: toppra + dense check duration of each straight transition vs the analytic rest-to-rest
+* timing: TOPP-RA + dense check duration of each straight transition vs the analytic rest-to-rest
   optimum of that segment (the slowest joint's trapezoid) — ratio >= 1, closer is better.
 
 * before / after (``--before REV``): the same 60 deg cap planned by the library at a git revision of this
@@ -249,7 +249,7 @@ def main():
     cell = robots.default_cell()
     ph = sphere_phantom(R, subdivisions=5)
     top = ph.sphere[0] + [0, 0, R]
-    # warm-up: imports, numba JIT of the IK, toppra and OMPL first calls
+    # warm-up: imports, numba JIT of the IK and the timing, OMPL first calls
     plan_coverage(ph.mesh, cell=cell, roi=roi_sphere(ph.mesh, top, 0.006))
     cap60 = roi_sphere(ph.mesh, top, 2 * R * np.sin(np.deg2rad(60) / 2))
     compare_kinematics(ph.mesh, cell, cap60, "sphere cap 60 deg", args.before)
@@ -298,7 +298,7 @@ def main():
           f"({t_base / t_batch:.1f}x); free along the plan: ours {not any(ours)} / batched {k == -1} / naive "
           f"{not any(base)}; verdicts agree on {agree * 100:.1f} % of 400 random configurations")
 
-    # baseline: analytic optimum of straight rest-to-rest segments vs our toppra timing
+    # baseline: analytic optimum of straight rest-to-rest segments vs our TOPP-RA timing
     from planner.motion.timing import make_limits
 
     lim = make_limits(cell.robot.v_max, cell.robot.a_max)
@@ -308,7 +308,7 @@ def main():
             T = analytic_straight(plan.patch(tr.from_id).q, plan.patch(tr.to_id).q, lim.v, lim.a)
             ratios.append(tr.duration / T)
     if ratios:
-        print(f"timing: toppra duration / analytic optimum over {len(ratios)} straight segments: "
+        print(f"timing: TOPP-RA duration / analytic optimum over {len(ratios)} straight segments: "
               f"median {np.median(ratios):.3f}, max {np.max(ratios):.3f}")
 
 

@@ -68,12 +68,17 @@ class JointTrajectory:
         if order not in (0, 1, 2, 3):
             raise bad_input(PlanInputError, "order", order, "use 0 (position), 1 (velocity), 2 (acceleration) or 3")
         t = np.asarray(t, dtype=np.float64)
-        c = self._derivs.get(order)
-        if c is None:
-            c = self._derivs[order] = derivative_coefficients(self.coefficients, order)
+        c = self.order_coefficients(order)
         out = np.empty((t.size, c.shape[2]))
         _evaluate(self.breakpoints, c, np.ascontiguousarray(t.reshape(-1)), out)
         return out.reshape(t.shape + (c.shape[2],))
+
+    def order_coefficients(self, order: int) -> np.ndarray:
+        """PPoly coefficients (scipy layout) of the ``order``-th derivative (0: the positions'), cached."""
+        c = self._derivs.get(order)
+        if c is None:
+            c = self._derivs[order] = derivative_coefficients(self.coefficients, order)
+        return c
 
     def to_dict(self) -> dict:
         return {"kind": "ppoly", "breakpoints": self.breakpoints.tolist(),

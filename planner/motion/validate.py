@@ -23,6 +23,7 @@ from dataclasses import dataclass, field
 from typing import TYPE_CHECKING
 
 import numpy as np
+from numba import njit
 
 from .timing import Limits, probe_speeds
 from .trajectory import peak_abs
@@ -91,6 +92,114 @@ def _sample_times(duration: float, dt: float) -> np.ndarray:
     return t
 
 
+@njit(cache=True, error_model="numpy")
+def _dense_kernel(x, c0, c1, c2, t, lo, hi, v, a, Q, V, moving):  # pragma: no cover - compiled
+    """One pass over the sample times t: Q, V = positions and velocities (the trajectory's compiled evaluation
+    bit for bit: same interval rule, same power sums), moving[m] = some |V[m, j]| > 1e-12; returns (samples
+    outside [lo, hi], the first of them or -1, max |V| / v, max |A| / a), NaN when a ratio is NaN."""
+    n = x.shape[0] - 1
+    dof = c0.shape[2]
+    k0, k1, k2 = c0.shape[0], c1.shape[0], c2.shape[0]
+    acc = np.empty(dof)
+    i = 0
+    n_bad, first_bad = 0, -1
+    vr, ar = -np.inf, -np.inf
+    for m in range(t.shape[0]):
+        tv = min(max(t[m], x[0]), x[n])
+        if tv == x[n]:
+            i = n - 1
+        elif not (x[i] <= tv < x[i + 1]):
+            lo_i, hi_i = 0, n - 1
+            if tv >= x[i]:
+                lo_i = i
+            else:
+                hi_i = i
+            while lo_i < hi_i:
+                mid = (lo_i + hi_i) // 2
+                if tv < x[mid]:
+                    hi_i = mid
+                elif tv >= x[mid + 1]:
+                    lo_i = mid + 1
+                else:
+                    lo_i = mid
+                    break
+            i = lo_i
+        s = tv - x[i]
+        out = False
+        for j in range(dof):
+            acc[j] = 0.0
+        z = 1.0
+        for kp in range(k0):
+            for j in range(dof):
+                acc[j] = acc[j] + c0[k0 - kp - 1, i, j] * z
+            if kp < k0 - 1:
+                z *= s
+        for j in range(dof):
+            Q[m, j] = acc[j]
+            if acc[j] < lo[j] or acc[j] > hi[j]:
+                out = True
+        if out:
+            if n_bad == 0:
+                first_bad = m
+            n_bad += 1
+        for j in range(dof):
+            acc[j] = 0.0
+        z = 1.0
+        for kp in range(k1):
+            for j in range(dof):
+                acc[j] = acc[j] + c1[k1 - kp - 1, i, j] * z
+            if kp < k1 - 1:
+                z *= s
+        mv = False
+        for j in range(dof):
+            V[m, j] = acc[j]
+            w = abs(acc[j])
+            if w > 1e-12:
+                mv = True
+            r = w / v[j]
+            if r != r or vr != vr:
+                vr = np.nan
+            elif r > vr:
+                vr = r
+        moving[m] = mv
+        for j in range(dof):
+            acc[j] = 0.0
+        z = 1.0
+        for kp in range(k2):
+            for j in range(dof):
+                acc[j] = acc[j] + c2[k2 - kp - 1, i, j] * z
+            if kp < k2 - 1:
+                z *= s
+        for j in range(dof):
+            r = abs(acc[j]) / a[j]
+            if r != r or ar != ar:
+                ar = np.nan
+            elif r > ar:
+                ar = r
+    return n_bad, first_bad, vr, ar
+
+
+def dense_samples(traj: JointTrajectory, t: np.ndarray, lo: np.ndarray, hi: np.ndarray, v: np.ndarray,
+                  a: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, float, float]:
+    """(Q, V, moving, indices of the samples outside [lo, hi], max |V| / v, max |A| / a) at the finite sample
+    times ``t`` (s): ``traj(t)``, ``traj(t, 1)``, ``np.any(np.abs(V) > 1e-12, axis=1)``, the samples with a
+    joint below ``lo`` or above ``hi`` and the velocity and acceleration ratios of :func:`validate_trajectory`,
+    in one compiled pass (the accelerations are not stored)."""
+    t = np.ascontiguousarray(t, dtype=np.float64).reshape(-1)
+    dof = traj.dof
+    Q, V, moving = np.empty((t.size, dof)), np.empty((t.size, dof)), np.empty(t.size, bool)
+    lo, hi, v, a = (np.ascontiguousarray(np.broadcast_to(np.asarray(y, float), (dof,))) for y in (lo, hi, v, a))
+    n_bad, first, vr, ar = _dense_kernel(traj.breakpoints, traj.order_coefficients(0), traj.order_coefficients(1),
+                                         traj.order_coefficients(2), t, lo, hi, v, a, Q, V, moving)
+    if n_bad == 0:
+        bad = np.zeros(0, np.int64)
+    elif n_bad == 1:
+        bad = np.array([first], np.int64)
+    else:
+        bad = np.flatnonzero(np.any((Q < lo) | (Q > hi), axis=1))
+    return Q, V, moving, bad, float(vr), float(ar)
+
+
 def validate_trajectory(traj: JointTrajectory, world: CollisionWorld, lim: Limits, scan_times: ArrayLike,
                         scan_q: ArrayLike, dwell: float, jac: ProbeKinematics | None = None,
                         dt: float = 0.001, n_clearance: int = 30, near: Callable[[np.ndarray], np.ndarray] | None = None,
@@ -100,21 +209,17 @@ def validate_trajectory(traj: JointTrajectory, world: CollisionWorld, lim: Limit
     robot = world.robot
     failures: list[str] = []
     t = _sample_times(traj.duration, dt)
-    Q = traj(t)
-    V = traj(t, 1)
-    A = traj(t, 2)
     lo, hi = np.asarray(robot.q_min), np.asarray(robot.q_max)
-    bad = np.flatnonzero(np.any((Q < lo - 1e-9) | (Q > hi + 1e-9), axis=1))
+    Q, V, moving, bad, vr_s, ar_s = dense_samples(traj, t, lo - 1e-9, hi + 1e-9, lim.v, lim.a)
     if bad.size:
         failures.append(f"joint position limit exceeded at {bad.size} samples, first t = {t[bad[0]]:.3f} s")
     # sampled every dt, and exactly (peaks of the cubic pieces): the larger counts
-    vr = float(max(np.max(np.abs(V) / lim.v), np.max(peak_abs(traj, 1) / lim.v)))
-    ar = float(max(np.max(np.abs(A) / lim.a), np.max(peak_abs(traj, 2) / lim.a)))
+    vr = float(max(vr_s, np.max(peak_abs(traj, 1) / lim.v)))
+    ar = float(max(ar_s, np.max(peak_abs(traj, 2) / lim.a)))
     if vr > 1 + REL_TOL:
         failures.append(f"joint velocity reaches {vr:.4f} x its limit")
     if ar > 1 + REL_TOL:
         failures.append(f"joint acceleration reaches {ar:.4f} x its limit")
-    moving = np.any(np.abs(V) > 1e-12, axis=1)
     cart = None
     if lim.cartesian_speed is not None and jac is not None:
         idx = np.flatnonzero(moving)

@@ -48,3 +48,28 @@ def test_batched_inverse_conditions_equal_single():
     r = robots.default_cell().robot
     Q = np.random.default_rng(2).uniform(r.q_min, r.q_max, (200, 6))
     assert np.array_equal(inverse_conditions(r, Q), [inverse_condition(r, q) for q in Q])
+
+
+def test_dense_samples_equal_the_separate_evaluations():
+    from planner.motion.validate import dense_samples
+
+    rng = np.random.default_rng(2)
+    for n in (2, 3, 40):
+        x = np.concatenate([[0.0], np.cumsum(rng.uniform(1e-3, 0.5, n - 1))])
+        cs = CubicSpline(x, rng.normal(size=(n, 6)), bc_type="clamped")
+        for traj in (JointTrajectory(cs.x, cs.c), concatenate([dwell(cs(0.0), 0.4), JointTrajectory(cs.x, cs.c),
+                                                               dwell(cs(x[-1]), 0.3)])):
+            d = traj.duration
+            for t in (np.arange(0.0, d + 1e-3, 1e-3), np.append(rng.uniform(-0.1, d + 0.1, 300), d)):
+                lo, hi = rng.uniform(-1.5, -0.5, 6), rng.uniform(0.5, 1.5, 6)
+                v, a = rng.uniform(0.5, 3.0, 6), rng.uniform(1.0, 20.0, 6)
+                Q, V, moving, bad, vr, ar = dense_samples(traj, t, lo, hi, v, a)
+                Qr, Vr, Ar = traj(t), traj(t, 1), traj(t, 2)
+                assert np.array_equal(Q, Qr) and np.array_equal(V, Vr)
+                assert np.array_equal(moving, np.any(np.abs(Vr) > 1e-12, axis=1))
+                assert np.array_equal(bad, np.flatnonzero(np.any((Qr < lo) | (Qr > hi), axis=1)))
+                assert vr == np.max(np.abs(Vr) / v) and ar == np.max(np.abs(Ar) / a)
+                wide = dense_samples(traj, t, lo - 1e6, hi + 1e6, v, a)[3]  # none, and one outside
+                assert wide.size == 0
+                one = np.array([0.0])
+                assert np.array_equal(dense_samples(traj, one, Qr[:1][0] + 1, hi + 1e6, v, a)[3], [0])

@@ -29,7 +29,7 @@ from .motion.collision import CollisionWorld, check_object_placement
 from .motion.kinematics import ProbeKinematics
 from .motion.ordering import Ordering, order_patches
 from .motion.reach import Candidates, CollisionCache, patch_candidates
-from .motion.timing import Limits, make_limits, probe_jacobian, time_path
+from .motion.timing import Limits, NearTissue, make_limits, probe_jacobian, time_path
 from .motion.trajectory import JointTrajectory, concatenate, reverse
 from .motion.trajectory import dwell as dwell_segment
 from .motion.transitions import TransitionRecord, plan_transition
@@ -161,16 +161,12 @@ def _obstacle_meshes(cell):
     return out
 
 
-def near_tissue(world: CollisionWorld, robot: Robot, H_og: ArrayLike,
-                distance: float) -> Callable[[np.ndarray], np.ndarray]:
+def near_tissue(world: CollisionWorld, robot: Robot, H_og: ArrayLike, distance: float,
+                probe: ProbeKinematics | None = None) -> NearTissue:
     """Q (n, 6) -> bool (n,): the probe point (OCT origin) may be within ``distance`` (m) of the object surface
-    (conservative, see CollisionWorld.near_object)."""
-    probe = ProbeKinematics(robot, H_og)
-
-    def near(Q):
-        return world.near_object(probe.points(Q), distance)
-
-    return near
+    (conservative, see CollisionWorld.near_object). ``probe``: the probe's kinematics (default: new, from
+    ``robot`` and ``H_og``); the timing's own lets it take positions and speeds from one pass."""
+    return NearTissue(world, ProbeKinematics(robot, H_og) if probe is None else probe, distance)
 
 
 def setup(mesh: trimesh.Trimesh, strategy: str, cell: Cell | None, tool: Tool | None, limits: MotionLimits, timing: TimingSettings) -> Setup:
@@ -538,7 +534,7 @@ def plan_coverage(mesh: trimesh.Trimesh, fov: float = 0.010, overlap: float | st
     sampled = sample(mesh, fov, overlap, roi, strategy, s.tool.oct, patches, depth_offset)
     lap("patches_s")
     world = build_world(mesh, s, collision, seed)
-    near = near_tissue(world, s.robot, s.tool.H_og, timing.near_tissue) if timing.cartesian_speed is not None else None
+    near = near_tissue(world, s.robot, s.tool.H_og, timing.near_tissue, s.jac) if timing.cartesian_speed is not None else None
     lap("world_s")
     if strategy == "translation":  # the baseline keeps its one probe orientation: no turns, tilts or fields
         poses = replace(poses, search="single-normal")

@@ -81,6 +81,37 @@ def probe_speeds(jac: ProbeKinematics, Q: ArrayLike, dQ: ArrayLike) -> np.ndarra
     return jac.speeds(Q, dQ)
 
 
+class NearTissue:
+    """Q (n, 6) -> bool (n,): the probe point of ``probe`` (a :class:`ProbeKinematics`) may be within ``distance``
+    (m) of the world's object surface (conservative, see CollisionWorld.near_object). :func:`probe_speeds_near`
+    takes the probe's positions and speeds from one kinematics pass when ``probe`` is the speed's kinematics."""
+
+    def __init__(self, world, probe: ProbeKinematics, distance: float):
+        self.world, self.probe, self.distance = world, probe, float(distance)
+
+    def points_near(self, P: np.ndarray) -> np.ndarray:
+        """(n,) bool for probe positions P (n, 3) m in RW."""
+        return self.world.near_object(P, self.distance)
+
+    def __call__(self, Q: ArrayLike) -> np.ndarray:
+        return self.points_near(self.probe.points(Q))
+
+
+def probe_speeds_near(jac: ProbeKinematics, near: Callable[[np.ndarray], np.ndarray] | None, Q: np.ndarray,
+                      dQ: np.ndarray) -> tuple[np.ndarray | None, np.ndarray]:
+    """(``near(Q)`` or None without ``near``, the probe speeds (m/s) at the rows of Q (N, 6), dQ (N, 6) it keeps):
+    ``probe_speeds(jac, Q[keep], dQ[keep])``, with one kinematics pass for positions and speeds when ``near``
+    is a :class:`NearTissue` of ``jac`` itself."""
+    if near is None:
+        return None, probe_speeds(jac, Q, dQ)
+    if isinstance(near, NearTissue) and near.probe is jac and len(Q):
+        P, speeds = jac.points_speeds(Q, dQ)
+        keep = near.points_near(P)
+        return keep, speeds[keep]
+    keep = near(Q)
+    return keep, probe_speeds(jac, Q[keep], dQ[keep])
+
+
 @dataclass
 class TimingInfo:
     """duration (s), grid points used, slow-down factor applied after the dense check (1 = none)."""
@@ -140,13 +171,9 @@ def _dense_ratio(traj: JointTrajectory, lim: Limits, jac, dt: float, near=None) 
     # joint limits: exact peaks of the cubic pieces (at least as strict as any sampling)
     r = max(np.max(peak_abs(traj, 1) / lim.v), np.sqrt(np.max(peak_abs(traj, 2) / lim.a)))
     if lim.cartesian_speed is not None and jac is not None:
-        q, dq = traj(t), traj(t, 1)
-        edge = np.zeros(0)
-        if near is not None:
-            keep = near(q)
-            edge = _edge_speeds(traj, jac, near, t, keep)
-            q, dq = q[keep], dq[keep]
-        speed = float(max(np.max(probe_speeds(jac, q, dq), initial=0.0), np.max(edge, initial=0.0)))
+        keep, speeds = probe_speeds_near(jac, near, traj(t), traj(t, 1))
+        edge = np.zeros(0) if keep is None else _edge_speeds(traj, jac, near, t, keep)
+        speed = float(max(np.max(speeds, initial=0.0), np.max(edge, initial=0.0)))
         r = max(r, speed / lim.cartesian_speed)
     return float(r)
 
@@ -230,10 +257,15 @@ def time_path(waypoints: ArrayLike, lim: Limits, jac: ProbeKinematics | None = N
     dqs = path(grid, 1)
     if lim.cartesian_speed is not None and jac is not None:
         qs = path(grid)
-        rate = probe_speeds(jac, qs, dqs)  # m per unit s
+        if isinstance(near, NearTissue) and near.probe is jac:  # positions and speeds in one pass
+            P, rate = jac.points_speeds(qs, dqs)  # m per unit s
+            near_qs: np.ndarray | None = near.points_near(P)
+        else:
+            rate = probe_speeds(jac, qs, dqs)
+            near_qs = None if near is None else near(qs)
         sd_cart = lim.cartesian_speed / np.maximum(rate, 1e-9)
-        if near is not None:
-            sd_cart = np.where(near_grid(near(qs)), sd_cart, np.inf)
+        if near_qs is not None:
+            sd_cart = np.where(near_grid(near_qs), sd_cart, np.inf)
         with np.errstate(invalid="ignore"):
             vgrid = np.minimum(lim.v[None, :], np.nan_to_num(np.abs(dqs) * sd_cart[:, None], nan=np.inf) + 1e-9)
         bounds: np.ndarray | None = np.stack([-vgrid, vgrid], axis=2)  # (grid, 6, 2)

@@ -25,7 +25,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 from numba import njit
 
-from .timing import Limits, probe_speeds
+from .timing import Limits, probe_speeds_near
 from .trajectory import peak_abs
 
 if TYPE_CHECKING:
@@ -223,8 +223,7 @@ def validate_trajectory(traj: JointTrajectory, world: CollisionWorld, lim: Limit
     cart = None
     if lim.cartesian_speed is not None and jac is not None:
         idx = np.flatnonzero(moving)
-        idx = idx[near(Q[idx])] if near is not None else idx
-        cart = float(np.max(probe_speeds(jac, Q[idx], V[idx]), initial=0.0))
+        cart = float(np.max(probe_speeds_near(jac, near, Q[idx], V[idx])[1], initial=0.0))
         if cart > lim.cartesian_speed * (1 + REL_TOL):
             failures.append(f"probe speed reaches {cart:.4f} m/s > limit {lim.cartesian_speed:.4f} m/s")
     # rest at each scan pose for the dwell

@@ -120,3 +120,29 @@ def test_cap_plan_is_the_same_under_15nm_vertex_noise(sphere):
     assert [(t.from_id, t.to_id, t.method, t.used) for t in a.transitions] == \
         [(t.from_id, t.to_id, t.method, t.used) for t in b.transitions]
     assert abs(a.cycle_time - b.cycle_time) <= 1e-6 * a.cycle_time, (a.cycle_time, b.cycle_time)
+
+
+def test_probe_speeds_near_equal_the_separate_passes():
+    """Positions and speeds from one kinematics pass give the near mask and speeds of the separate ones."""
+    import robots
+    from planner import api
+    from planner.motion.timing import probe_speeds, probe_speeds_near
+    from planner.settings import CollisionSettings, MotionLimits, TimingSettings
+
+    obj = sphere_phantom(R, subdivisions=3)
+    s = api.setup(obj.mesh, "6d", robots.default_cell(), None, MotionLimits(), TimingSettings())
+    world = api.build_world(obj.mesh, s, CollisionSettings(), 0)
+    fused = api.near_tissue(world, s.robot, s.tool.H_og, 0.03, s.jac)
+    alone = api.near_tissue(world, s.robot, s.tool.H_og, 0.03)  # its own kinematics: the separate passes
+    q0 = _approach_beside(obj, s.robot, s.tool)
+    rng = np.random.default_rng(3)
+    Q = q0 + np.cumsum(rng.normal(scale=0.01, size=(400, 6)), axis=0)
+    dQ = rng.normal(size=(400, 6))
+    keep = alone(Q)
+    assert 0 < keep.sum() < len(Q)
+    ref = probe_speeds(s.jac, Q[keep], dQ[keep])
+    for near in (fused, alone):
+        got_keep, got = probe_speeds_near(s.jac, near, Q, dQ)
+        assert np.array_equal(got_keep, keep) and np.array_equal(got, ref)
+    assert np.array_equal(probe_speeds_near(s.jac, None, Q, dQ)[1], probe_speeds(s.jac, Q, dQ))
+    assert probe_speeds_near(s.jac, fused, Q[:0], dQ[:0])[1].size == 0

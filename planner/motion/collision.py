@@ -42,7 +42,7 @@ from robots.typing import ArrayLike
 
 from ..errors import PlanInputError, bad_input
 from .kinematics import frame_poses, joint_tables
-from .obb import half_extents, pairs_close, point_distance, separated
+from .obb import centres_within, half_extents, pairs_close, point_distance, separated
 
 if TYPE_CHECKING:
     import trimesh
@@ -464,7 +464,7 @@ class CollisionWorld:
     def _object_near(self, obj: _ObjectIndex, C) -> np.ndarray:
         """(N, K) True where shape k at configuration n may lie within margin + resolution of the object."""
         reach = self.margin + self.resolution
-        cand = np.sqrt(np.sum((C - obj.centre) ** 2, axis=-1)) <= self._radii + obj.radius + reach
+        cand = centres_within(C, obj.centre, self._radii + obj.radius + reach)
         out = np.zeros(C.shape[:-1], bool)
         if cand.any():  # shape by shape, so that consecutive points follow one shape along the path
             radii = np.broadcast_to(self._radii, C.shape[:-1]).T[cand.T]

@@ -89,6 +89,10 @@ class NearTissue:
     def __init__(self, world, probe: ProbeKinematics, distance: float):
         self.world, self.probe, self.distance = world, probe, float(distance)
 
+    def shares(self, jac) -> bool:
+        """True when ``jac`` is this mask's own :class:`ProbeKinematics`: one pass gives positions and speeds."""
+        return self.probe is jac and isinstance(jac, ProbeKinematics)
+
     def points_near(self, P: np.ndarray) -> np.ndarray:
         """(n,) bool for probe positions P (n, 3) m in RW."""
         return self.world.near_object(P, self.distance)
@@ -104,7 +108,7 @@ def probe_speeds_near(jac: ProbeKinematics, near: Callable[[np.ndarray], np.ndar
     is a :class:`NearTissue` of ``jac`` itself."""
     if near is None:
         return None, probe_speeds(jac, Q, dQ)
-    if isinstance(near, NearTissue) and near.probe is jac and len(Q):
+    if isinstance(near, NearTissue) and near.shares(jac) and len(Q):
         P, speeds = jac.points_speeds(Q, dQ)
         keep = near.points_near(P)
         return keep, speeds[keep]
@@ -257,7 +261,7 @@ def time_path(waypoints: ArrayLike, lim: Limits, jac: ProbeKinematics | None = N
     dqs = path(grid, 1)
     if lim.cartesian_speed is not None and jac is not None:
         qs = path(grid)
-        if isinstance(near, NearTissue) and near.probe is jac:  # positions and speeds in one pass
+        if isinstance(near, NearTissue) and near.shares(jac):  # positions and speeds in one pass
             P, rate = jac.points_speeds(qs, dqs)  # m per unit s
             near_qs: np.ndarray | None = near.points_near(P)
         else:

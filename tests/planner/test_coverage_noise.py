@@ -146,3 +146,10 @@ def test_probe_speeds_near_equal_the_separate_passes():
         assert np.array_equal(got_keep, keep) and np.array_equal(got, ref)
     assert np.array_equal(probe_speeds_near(s.jac, None, Q, dQ)[1], probe_speeds(s.jac, Q, dQ))
     assert probe_speeds_near(s.jac, fused, Q[:0], dQ[:0])[1].size == 0
+
+    class Other:  # other kinematics with the mask's probe (not a ProbeKinematics): the separate passes
+        points, speeds = s.jac.points, s.jac.speeds
+
+    other = Other()
+    got_keep, got = probe_speeds_near(other, api.near_tissue(world, s.robot, s.tool.H_og, 0.03, other), Q, dQ)
+    assert np.array_equal(got_keep, keep) and np.array_equal(got, ref)

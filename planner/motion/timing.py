@@ -89,7 +89,7 @@ class NearTissue:
     def __init__(self, world, probe: ProbeKinematics, distance: float):
         self.world, self.probe, self.distance = world, probe, float(distance)
 
-    def shares(self, jac) -> bool:
+    def shares(self, jac: object) -> bool:
         """True when ``jac`` is this mask's own :class:`ProbeKinematics`: one pass gives positions and speeds."""
         return self.probe is jac and isinstance(jac, ProbeKinematics)
 

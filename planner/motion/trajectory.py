@@ -102,6 +102,31 @@ def derivative_coefficients(c: np.ndarray, nu: int) -> np.ndarray:
 
 
 @njit(cache=True)
+def interval_of(x: np.ndarray, tv: float, i: int) -> int:  # pragma: no cover - compiled
+    """The piece of breakpoints x holding tv in [x[0], x[-1]] (x[i] <= tv < x[i+1], the last one closed),
+    searched from the previous piece ``i`` (scipy PPoly's interval rule)."""
+    n = x.shape[0] - 1
+    if tv == x[n]:
+        return n - 1
+    if x[i] <= tv < x[i + 1]:
+        return i
+    lo, hi = 0, n - 1
+    if tv >= x[i]:
+        lo = i
+    else:
+        hi = i
+    while lo < hi:
+        mid = (lo + hi) // 2
+        if tv < x[mid]:
+            hi = mid
+        elif tv >= x[mid + 1]:
+            lo = mid + 1
+        else:
+            return mid
+    return lo
+
+
+@njit(cache=True)
 def _evaluate(x, c, t, out):  # pragma: no cover - compiled
     """out[m] = the piecewise polynomial (breakpoints x, scipy PPoly coefficients c) at t[m] clipped to
     [x[0], x[-1]] (NaN at NaN): scipy's interval rule (x[i] <= t < x[i+1], the last interval closed) and its
@@ -116,24 +141,7 @@ def _evaluate(x, c, t, out):  # pragma: no cover - compiled
             out[m, :] = np.nan
             continue
         tv = min(max(tv, x[0]), x[n])
-        if tv == x[n]:
-            i = n - 1
-        elif not (x[i] <= tv < x[i + 1]):
-            lo, hi = 0, n - 1
-            if tv >= x[i]:
-                lo = i
-            else:
-                hi = i
-            while lo < hi:
-                mid = (lo + hi) // 2
-                if tv < x[mid]:
-                    hi = mid
-                elif tv >= x[mid + 1]:
-                    lo = mid + 1
-                else:
-                    lo = mid
-                    break
-            i = lo
+        i = interval_of(x, tv, i)
         s = tv - x[i]
         for j in range(dof):
             out[m, j] = 0.0

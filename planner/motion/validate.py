@@ -26,7 +26,7 @@ import numpy as np
 from numba import njit
 
 from .timing import Limits, probe_speeds_near
-from .trajectory import peak_abs
+from .trajectory import interval_of, peak_abs
 
 if TYPE_CHECKING:
     from planner.motion.collision import CollisionWorld
@@ -106,24 +106,7 @@ def _dense_kernel(x, c0, c1, c2, t, lo, hi, v, a, Q, V, moving):  # pragma: no c
     vr, ar = -np.inf, -np.inf
     for m in range(t.shape[0]):
         tv = min(max(t[m], x[0]), x[n])
-        if tv == x[n]:
-            i = n - 1
-        elif not (x[i] <= tv < x[i + 1]):
-            lo_i, hi_i = 0, n - 1
-            if tv >= x[i]:
-                lo_i = i
-            else:
-                hi_i = i
-            while lo_i < hi_i:
-                mid = (lo_i + hi_i) // 2
-                if tv < x[mid]:
-                    hi_i = mid
-                elif tv >= x[mid + 1]:
-                    lo_i = mid + 1
-                else:
-                    lo_i = mid
-                    break
-            i = lo_i
+        i = interval_of(x, tv, i)
         s = tv - x[i]
         out = False
         for j in range(dof):

@@ -184,7 +184,7 @@ def run_stages(cfg: DemoConfig, out: Path, log: Callable[..., None] = print) -> 
     log("[1/4] calibration again with an arm of calibrated kinematics (~0.02 mm absolute)")
     with _timed(times, "calibration_calibrated_arm_s"):
         cal_alt = calibration_stage(make_world(cfg.world_seed, CALIBRATED_KINEMATICS), cfg.calib,
-                                    out / "calibration_calibrated_arm", log=log, accuracy=False)
+                                    out / "calibration_calibrated_arm", log=log, accuracy=False, identify=False)
     arms = arm_models(cell, cal)
 
     log("[2-3/4] sphere: plan 6D and 3D-translation scans on the identified arm, RAPID, feasibility, acquire, stitch")
@@ -283,10 +283,9 @@ def _calib_rows(c: dict, alt: dict) -> list[Row]:
 
     rows += [("cross-modal error, eq. 1 (mm)", "0.36 +- 0.25", cm(c), "", cm(alt)),
              ("OpenCV best single method vs refined, H_og residual (mm)", "-", best(c), "", best(alt))]
-    k, ka = c["kinematics"], alt["kinematics"]
+    k = c["kinematics"]
     rows.append((f"OCT at {k['n_held_out']} held-out poses, board frame (mm RMS)", "-", _mm(k["held_out_before_m"]),
-                 _mm(k["held_out_after_m"]),
-                 f"{_mm(ka['held_out_before_m'])} (identified: {_mm(ka['held_out_after_m'])})"))
+                 _mm(k["held_out_after_m"]), ""))
     return rows
 
 

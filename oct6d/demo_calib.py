@@ -34,7 +34,9 @@ HELD_OUT_MARKERS = (11, 16, 8, 13, 19, 14, 4, 2, 32)
 class CalibDemoConfig:
     """Sizes of the calibration stage.
 
-    runs : calibration runs (the paper: 3). n_camera : RGB views per run. n_oct : OCT volumes over
+    runs : calibration runs (the paper: 3). n_camera : RGB views per run. n_camera_arm : RGB views of run 1
+    when the arm is identified from it (8 designed views fix H_og's offset along the beam relative to the
+    identified chain to only ~0.05-0.09 mm, 20 to ~0.005-0.015 mm: docs/calib.md). n_oct : OCT volumes over
     marker 17 per run (the paper's plateau is at ~25). n_held_out : OCT volumes over other markers
     (run 0 only). oct_shape : (n_y, n_x, n_z) voxels of the calibration volumes (FOV unchanged).
     curve_counts : numbers of volumes for the error-vs-count curve. keep_volumes : keep each run's
@@ -44,6 +46,7 @@ class CalibDemoConfig:
 
     runs: int = 3
     n_camera: int = 8
+    n_camera_arm: int = 20
     n_oct: int = 30
     n_held_out: int = 7
     oct_shape: tuple = (128, 128, 96)
@@ -78,9 +81,10 @@ def board_pose(cfg: CalibDemoConfig) -> np.ndarray:
     return board_on_table(robots.CharucoBoard(), np.asarray(robots.default_cell().object_site, float), cfg.board_yaw)
 
 
-def simulate_run(world: World, cfg: CalibDemoConfig, out: Path, seed: int, held_out: int) -> Path:
-    """One calibration acquisition: camera views of the board, OCT volumes over marker 17 and
-    ``held_out`` volumes over other markers."""
+def simulate_run(world: World, cfg: CalibDemoConfig, out: Path, seed: int, held_out: int,
+                 n_camera: int | None = None) -> Path:
+    """One calibration acquisition: ``n_camera`` (default ``cfg.n_camera``) camera views of the board, OCT
+    volumes over marker 17 and ``held_out`` volumes over other markers."""
     import robots
     from sim.datasets import oct_calibration_poses, write_calibration_dataset
 
@@ -90,7 +94,7 @@ def simulate_run(world: World, cfg: CalibDemoConfig, out: Path, seed: int, held_
     nominal = robots.Tool()
     robot = world.noise.nominal
     rng = np.random.default_rng(seed)
-    cam_q = designed_camera_views(robot, nominal, H_cw_rw, cfg.n_camera, seed)
+    cam_q = designed_camera_views(robot, nominal, H_cw_rw, n_camera or cfg.n_camera, seed)
     oct_q = oct_calibration_poses(board, H_cw_rw, cfg.marker_id, cfg.n_oct, nominal, rng, robot)
     for k in range(held_out):
         m = HELD_OUT_MARKERS[k % len(HELD_OUT_MARKERS)]
@@ -316,20 +320,24 @@ class CalibrationStageResult:
 
 
 def calibration_stage(world: World, cfg: CalibDemoConfig, out: Path, log: Callable[[str], None] = print,
-                      accuracy: bool = True) -> CalibrationStageResult:
+                      accuracy: bool = True, identify: bool = True) -> CalibrationStageResult:
     """Calibrate ``cfg.runs`` times; report errors vs truth, repeatability, the cross-modal error and,
-    with ``accuracy``, error vs number of volumes and held-out markers (run 0)."""
+    with ``accuracy``, error vs number of volumes and held-out markers (run 0); with ``identify``, identify the
+    arm from run 0 (``cfg.n_camera_arm`` camera views) and compare it with the nominal arm."""
     import robots
     from calib.calibrate import arm_calibration_dict, arm_from_calibrations
     from calib.io import calibration_dict, write_calibration
 
     out.mkdir(parents=True, exist_ok=True)
     board = robots.CharucoBoard()
-    runs = [_calibration_run(world, cfg, out, r, accuracy, board, log) for r in range(cfg.runs)]
+    runs = [_calibration_run(world, cfg, out, r, accuracy, board, log, identify) for r in range(cfg.runs)]
     ds, cam, octc = runs[0]
     doc = calibration_dict(ds.id, board, H_cg=cam.result, H_og=octc.result)
     cal_json = write_calibration(out / "calibration.json", doc, merge=False)
     acc = _run_accuracy(cfg, board, ds, cam, octc, out, accuracy)
+    result = _calibration_summary(world, cfg, runs, acc, cal_json)
+    if not identify:
+        return result
     arm = arm_from_calibrations(ds, cam, octc, allow_unidentified=True, fit_weak=True)
     arm_json = write_calibration(out / "calibration_arm.json", arm_calibration_dict(ds, cam, octc, arm), merge=False)
     k = kinematics_table(world, ds, cam, octc, arm, cfg)
@@ -337,18 +345,21 @@ def calibration_stage(world: World, cfg: CalibDemoConfig, out: Path, log: Callab
         f"{1e3 * k.held_out_before_m:.3f} mm RMS (nominal arm) -> {1e3 * k.held_out_after_m:.3f} mm (identified)")
     ident = IdentifiedArm(arm.H_cg, arm.H_og, arm.H_board_rw, HandEyeErrors.of(arm.H_cg, arm.H_og, world.tool),
                           str(arm_json))
-    return replace(_calibration_summary(world, cfg, runs, acc, cal_json), identified_arm=ident, kinematics=k)
+    return replace(result, identified_arm=ident, kinematics=k)
 
 
-def _calibration_run(world, cfg: CalibDemoConfig, out: Path, r: int, accuracy: bool, board, log) -> tuple:
+def _calibration_run(world, cfg: CalibDemoConfig, out: Path, r: int, accuracy: bool, board, log,
+                     identify: bool = False) -> tuple:
     """Run ``r``: simulate its dataset, then H_cg and H_og; returns (dataset, camera, OCT calibration)."""
     from calib.calibrate import calibrate_camera, calibrate_oct
     from robots.dataset import read_dataset
 
     held_out = cfg.n_held_out if (r == 0 and accuracy) else 0
-    log(f"  calibration run {r + 1}/{cfg.runs}: simulating {cfg.n_camera} RGB views and "
+    n_camera = cfg.n_camera_arm if (r == 0 and identify) else cfg.n_camera
+    log(f"  calibration run {r + 1}/{cfg.runs}: simulating {n_camera} RGB views and "
         f"{cfg.n_oct + held_out} OCT volumes")
-    path = simulate_run(world, cfg, out / f"run{r}" / "dataset", seed=1000 + r, held_out=held_out)
+    path = simulate_run(world, cfg, out / f"run{r}" / "dataset", seed=1000 + r, held_out=held_out,
+                        n_camera=n_camera)
     ds = read_dataset(path)
     cam = calibrate_camera(ds, board)
     octc = calibrate_oct(ds, board, marker_id=cfg.marker_id)

@@ -10,8 +10,10 @@ Daniilidis) as initial guesses, scores them on the data, and refines the best
 with one robust nonlinear least-squares problem over all observations that
 estimates X and the board pose in RW together: 3-D point residuals (OCT) or image
 reprojection residuals (camera); with poses only, the maximum-likelihood solve of
-:mod:`calib.pose_ml`. Uncertainty: Gauss-Newton covariance and, optionally, a
-bootstrap over poses.
+:mod:`calib.pose_ml`. The noise levels (points or pixels, orientations, robot poses) are
+estimated from the residuals (variance components, :mod:`calib.noise`); the given sigmas only
+start it. Uncertainty: Gauss-Newton covariance and, optionally, a bootstrap (wild, by pose, with
+observations; over resampled poses with poses only).
 
 Stages: :func:`_problem_from_inputs` (validated, typed) -> :func:`_initial_guesses`
 (OpenCV) -> :func:`_refine` -> :func:`_uncertainty`.
@@ -30,6 +32,7 @@ from robots.transforms import check_poses, invert, make_pose
 from robots.typing import ArrayLike, SeedLike
 
 from .errors import CalibError, CalibInputError, bad_input
+from .noise import dense, variance_factors
 from .pose_ml import PoseNoise, perturb, pose_errors, solve_pose_only
 from .threads import single_blas_thread
 
@@ -78,6 +81,11 @@ class HandEyeResult:
     sigma_rot : 1-sigma of H's rotation angle (rad), free of the roll/yaw coupling that inflates
         sigma_rpy near pitch = +-90 deg (H_og's pitch is ~91.5 deg).
     pose_noise : poses-only solve: the noise estimated from the data (else None).
+    sigma_covariance, sigma_bootstrap : (6,) 1-sigma of H's translation x, y, z (m) and of its rotation
+        about the sensor's own x, y, z axes (rad, H = H_est @ Exp(error)), from the covariance and
+        from the bootstrap (NaN without one): the same quantities, comparable axis by axis.
+    noise_scale : observation group -> factor the given sigma was multiplied by (variance components
+        estimated from the residuals: 1 = the given sigma was right).
     """
 
     H: np.ndarray
@@ -95,6 +103,9 @@ class HandEyeResult:
     bootstrap: np.ndarray = field(default_factory=lambda: np.zeros((0, 4, 4)))
     sigma_rot: float = float("nan")
     pose_noise: PoseNoise | None = None
+    sigma_covariance: np.ndarray = field(default_factory=lambda: np.full(6, np.nan))
+    sigma_bootstrap: np.ndarray = field(default_factory=lambda: np.full(6, np.nan))
+    noise_scale: dict = field(default_factory=dict)
 
 
 def motion_report(H_gi: np.ndarray) -> MotionReport:
@@ -217,13 +228,13 @@ class _Problem:
         return np.einsum("nij,nj->ni", Mp[:, :3, :3], self._all_obj) + Mp[:, :3, 3]
 
     def residual(self, X, B, deltas=None):
-        """(M, dim) point residuals: pixels (images) or sigma units (3-D points)."""
+        """(M, dim) residuals in sigma units (pixels / pixel sigma for images)."""
         p = self.predict_sensor(X, B, deltas)
         o = np.concatenate(self.obs)
         if self.image:
             p[:, 2] = np.maximum(p[:, 2], 1e-6)  # points behind the camera: huge residual, no crash
             uv, _ = cv2.projectPoints(p.reshape(-1, 1, 3), np.zeros(3), np.zeros(3), self.K, self.dist)
-            return uv.reshape(-1, 2) - o
+            return (uv.reshape(-1, 2) - o) / self.weight
         return (p - o) / self.weight
 
     def rotation_residual(self, X, B, deltas=None):
@@ -247,6 +258,35 @@ class _Problem:
             d = np.zeros((len(self.obj), 6)) if deltas is None else deltas
             parts.append((d / np.array([st, st, st, sr, sr, sr])).ravel())
         return np.concatenate(parts)
+
+    def groups(self) -> np.ndarray:
+        """Group of every row of :meth:`full`: 0 points or pixels, 1 orientations, 2 and 3 the robot
+        translation and rotation priors (absent groups are skipped in the numbering)."""
+        n = len(self.obj)
+        parts = [np.zeros(len(self.pose_of) * self.dim, int)]
+        g = 1
+        if self.rot_sigma is not None:
+            parts.append(np.full(3 * n, g))
+            g += 1
+        if self.robot_sigma is not None:
+            parts.append(np.tile(np.repeat([g, g + 1], 3), n))
+        return np.concatenate(parts)
+
+    def group_names(self) -> list[str]:
+        names = ["pixels" if self.image else "points"]
+        if self.rot_sigma is not None:
+            names.append("orientations")
+        if self.robot_sigma is not None:
+            names += ["robot translation", "robot rotation"]
+        return names
+
+    def rescaled(self, factors: np.ndarray) -> _Problem:
+        """The same problem with every group's sigma multiplied by sqrt(factor) (variance factors)."""
+        s = iter(np.sqrt(factors))
+        weight = self.weight * next(s)
+        rot = self.rot_sigma * next(s) if self.rot_sigma is not None else None
+        robot = (self.robot_sigma[0] * next(s), self.robot_sigma[1] * next(s)) if self.robot_sigma is not None else None
+        return _Problem(self.H_gi, self.obj, self.obs, self.K, self.dist, weight, self.R_obs, rot, robot)
 
     def sparsity(self):
         """Jacobian sparsity: X and B touch every observation, delta_i only frame i's."""
@@ -290,20 +330,54 @@ def _rms(r: np.ndarray) -> float:
     return float(np.sqrt(np.mean(np.sum(r ** 2, axis=1))))
 
 
-def _solve(prob: _Problem, X0, B0, loss, f_scale, idx=None):
-    """One robust least-squares over (X, B[, robot errors]); ``idx`` selects the poses (bootstrap)."""
+#: Reweighting rounds of the robust solve with robot errors, and the weight change that ends them.
+IRLS_ROUNDS = 4
+IRLS_TOLERANCE = 1e-2
+
+
+def _solve(prob: _Problem, X0, B0, loss, f_scale, idx=None, deltas0=None):
+    """One robust least-squares over (X, B[, robot errors]); ``idx`` selects the poses (bootstrap),
+    ``deltas0`` starts the robot errors. Returns (X, B, solution, robot errors); the solution's
+    ``jac`` is scaled for the robust loss, its ``fun`` holds the unscaled residuals."""
     sub = prob if idx is None else prob.subset(idx)
 
     def fun(p):
         return sub.full(*sub.unpack(X0, B0, p))
 
-    kw = {}
-    if sub.robot_sigma is not None:
-        kw = {"jac_sparsity": sub.sparsity(), "tr_solver": "lsmr"}
-    sol = least_squares(fun, np.zeros(sub.n_params), loss=loss, f_scale=f_scale, x_scale="jac", method="trf",
-                        max_nfev=200, **kw)
+    if sub.robot_sigma is None:
+        sol = least_squares(fun, np.zeros(sub.n_params), loss=loss, f_scale=f_scale, x_scale="jac", method="trf",
+                            max_nfev=200)
+        X, B, deltas = sub.unpack(X0, B0, sol.x)
+        return X, B, sol, deltas
+    p = np.zeros(sub.n_params)
+    if deltas0 is not None:
+        p[12:] = (deltas0 if idx is None else deltas0[idx]).ravel()
+    sol = _robust_sparse(fun, p, sub.sparsity(), loss, f_scale)
     X, B, deltas = sub.unpack(X0, B0, sol.x)
     return X, B, sol, deltas
+
+
+def _robust_sparse(fun, p, sparsity, loss, f_scale):
+    """The robust fit with robot errors as iteratively reweighted Levenberg-Marquardt solves on a dense
+    Jacobian (finite differences grouped by ``sparsity``): scipy's sparse trust-region solver stops
+    short on these prior-bound unknowns (tens of micrometres off in X) and takes many more steps."""
+    from scipy.optimize._numdiff import approx_derivative
+
+    w = _robust_weights(fun(p), loss, f_scale)
+    for _ in range(IRLS_ROUNDS):
+        def weighted(q, w=w):
+            return fun(q) * w
+
+        sol = least_squares(weighted, p, jac=lambda q, f=weighted: approx_derivative(f, q, sparsity=sparsity).toarray(),
+                            method="lm", x_scale=1.0)
+        p = sol.x
+        w_new = _robust_weights(fun(p), loss, f_scale)
+        done = np.max(np.abs(w_new - w)) < IRLS_TOLERANCE
+        w = w_new
+        if done:
+            break
+    sol.fun = fun(p)
+    return sol
 
 
 def _rpy_cov(X, cov_local):
@@ -355,7 +429,7 @@ class _Inputs:
     @property
     def unit_weight(self) -> np.ndarray | float:
         """Multiplier from the problem's residual units back to metres (or pixels)."""
-        return 1.0 if self.prob is None or self.image else self.prob.weight
+        return 1.0 if self.prob is None else self.prob.weight
 
 
 @dataclass
@@ -380,7 +454,8 @@ class _Refined:
     rms: float
     cov12: np.ndarray
     noise: PoseNoise | None
-    solve_again: Callable[[np.ndarray], np.ndarray]  # pose indices -> X on those poses (bootstrap)
+    solve_again: Callable[[np.random.Generator], np.ndarray | None]  # one bootstrap re-solve of X
+    noise_scale: dict = field(default_factory=dict)
 
 
 def _check_sigmas(image, rotation_sigma, robot_sigma):
@@ -431,7 +506,7 @@ def _problem_from_inputs(H_gi, H_board_sensor, object_points, observed, K, dist,
         if len(obj[i]) != len(obs[i]):
             raise bad_input(CalibInputError, f"len(observed[{i}])", len(obs[i]),
                             f"must match len(object_points[{i}]) = {len(obj[i])}")
-    weight = np.broadcast_to(np.asarray(point_sigma, float), (3,)).copy()
+    weight = np.ones(1) if image else np.broadcast_to(np.asarray(point_sigma, float), (3,)).copy()
     if not np.all(weight > 0):
         raise bad_input(CalibInputError, "point_sigma", point_sigma, "give positive noise levels in metres")
     rotation_sigma, robot_sigma = _check_sigmas(image, rotation_sigma, robot_sigma)
@@ -474,15 +549,16 @@ def _gauss_newton_cov(J, r_all, n_params, unit_variance: bool) -> np.ndarray:
         return np.linalg.pinv(J.T @ J) * s2
 
 
-def _refine(inp: _Inputs, start: _Initial, loss: str, f_scale: float | None) -> _Refined:
+def _refine(inp: _Inputs, start: _Initial, loss: str, f_scale: float | None, estimate_noise: bool = True) -> _Refined:
     """Stage 3: the joint refinement of X and the board pose (and robot errors, when modelled)."""
     if inp.prob is None:
         sol = solve_pose_only(start.X0, start.B0, inp.H_gi, inp.H_bs)
         per_pose = np.linalg.norm(pose_errors(sol.X, sol.B, inp.H_gi, inp.H_bs)[:, 3:], axis=1)
         cov = _gauss_newton_cov(sol.jacobian, sol.whitened, 12, unit_variance=True)
 
-        def again_pose_only(idx: np.ndarray) -> np.ndarray:
-            return solve_pose_only(sol.X, sol.B, inp.H_gi[idx], inp.H_bs[idx], noise=sol.noise).X
+        def again_pose_only(rng: np.random.Generator) -> np.ndarray | None:
+            idx = _pose_resample(inp, rng)
+            return None if idx is None else solve_pose_only(sol.X, sol.B, inp.H_gi[idx], inp.H_bs[idx], noise=sol.noise).X
 
         return _Refined(sol.X, sol.B, per_pose, _pose_rms(sol.X, sol.B, inp.H_gi, inp.H_bs), cov, sol.noise,
                         again_pose_only)
@@ -490,14 +566,65 @@ def _refine(inp: _Inputs, start: _Initial, loss: str, f_scale: float | None) -> 
     if f_scale is None:
         e = np.sqrt(np.sum(prob.residual(start.X0, start.B0) ** 2, axis=1))
         f_scale = float(max(3.0 * np.median(e), 1e-9))
-    X, B, sol, deltas = _solve(prob, start.X0, start.B0, loss, f_scale)
-    r = prob.residual(X, B)  # with the recorded poses, comparable with the initial solutions
-    cov = _gauss_newton_cov(sol.jac, prob.full(X, B, deltas), prob.n_params, unit_variance=False)
+    prob, f_scale, X, B, sol, deltas, scale = _fit_with_noise(prob, start.X0, start.B0, loss, f_scale,
+                                                              NOISE_ITERATIONS if estimate_noise else 0)
+    r = prob.residual(X, B) * prob.weight  # with the recorded poses, comparable with the initial solutions
+    cov = _gauss_newton_cov(sol.jac, sol.fun, prob.n_params, unit_variance=estimate_noise)
 
-    def again(idx: np.ndarray) -> np.ndarray:
-        return _solve(prob, X, B, loss, f_scale, idx)[0]
+    corrected: list = []
 
-    return _Refined(X, B, prob.per_pose_rms(r * inp.unit_weight), _rms(r * inp.unit_weight), cov, None, again)
+    def again(rng: np.random.Generator) -> np.ndarray:
+        if not corrected:
+            corrected.extend(_wild_residuals(prob, X, B, sol.jac))
+        signs = rng.choice([-1.0, 1.0], len(prob.H_gi))
+        start = None if deltas is None else signs[:, None] * deltas
+        return _solve(_wild_problem(prob, X, B, signs, corrected), X, B, loss, f_scale, deltas0=start)[0]
+
+    return _Refined(X, B, prob.per_pose_rms(r), _rms(r), cov, None, again, scale)
+
+
+#: Variance-component iterations of the point / pixel refinement, and the agreement that ends them.
+NOISE_ITERATIONS = 20
+NOISE_TOLERANCE = 0.02
+
+
+def _robust_weights(r: np.ndarray, loss: str, f_scale: float) -> np.ndarray:
+    """sqrt(rho'(z)) of scipy's robust losses at residuals r (z = (r / f_scale)^2)."""
+    z = (r / f_scale) ** 2
+    d = {"linear": np.ones_like(z), "soft_l1": (1 + z) ** -0.5, "huber": np.maximum(z, 1.0) ** -0.5,
+         "cauchy": 1 / (1 + z), "arctan": 1 / (1 + z ** 2)}
+    if loss not in d:
+        raise bad_input(CalibInputError, "loss", loss, f"use one of {sorted(d)}")
+    return np.sqrt(d[loss])
+
+
+def _fit_with_noise(prob: _Problem, X0, B0, loss, f_scale, iterations: int):
+    """Refine, estimate every group's noise from the residuals (:mod:`calib.noise`) and refine once
+    more with it. The noise iteration runs on the fit linearised at the first solution (a group's
+    new sigma rescales its rows of the Jacobian and the residuals; one Gauss-Newton step gives the
+    solution under it), so it costs matrix products, not solves."""
+    X, B, sol, deltas = _solve(prob, X0, B0, loss, f_scale)
+    total = _noise_factors(sol.jac, sol.fun * _robust_weights(sol.fun, loss, f_scale), prob.groups(), iterations)
+    if not np.all(np.abs(np.sqrt(total) - 1) < NOISE_TOLERANCE / 2):
+        prob = prob.rescaled(total)
+        f_scale /= float(np.sqrt(total[0]))  # the robust threshold stays at the same size in metres / pixels
+        X, B, sol, deltas = _solve(prob, X, B, loss, f_scale, deltas0=deltas)
+    return prob, f_scale, X, B, sol, deltas, dict(zip(prob.group_names(), np.sqrt(total).tolist()))
+
+
+def _noise_factors(J, r: np.ndarray, groups: np.ndarray, iterations: int) -> np.ndarray:
+    """Variance factor per group (on the sigmas the Jacobian ``J`` and residuals ``r`` are whitened with)."""
+    J = dense(J)
+    total = np.ones(int(groups.max()) + 1)
+    for _ in range(iterations):
+        s = np.sqrt(total)[groups]
+        Js, rs = J / s[:, None], r / s
+        r_new = rs - Js @ np.linalg.lstsq(Js, rs, rcond=None)[0]
+        f = variance_factors(Js, r_new, groups)
+        total *= f
+        if np.all(np.abs(np.sqrt(f) - 1) < NOISE_TOLERANCE / 2):
+            break
+    return total
 
 
 @dataclass
@@ -507,41 +634,111 @@ class _Uncertainty:
     sigma_rpy: np.ndarray
     sigma_rot: float
     bootstrap: np.ndarray
+    sigma_covariance: np.ndarray
+    sigma_bootstrap: np.ndarray
 
 
-def _bootstrap(inp: _Inputs, ref: _Refined, count: int, seed) -> np.ndarray:
-    """(B, 4, 4) re-solves of X over poses resampled with replacement (degenerate resamples skipped)."""
+def bootstrap_sigma(H: np.ndarray) -> np.ndarray:
+    """(6,) sample 1-sigma of poses H (B, 4, 4): translation x, y, z (m) and rotation about the
+    mean pose's own axes (rad), as :attr:`HandEyeResult.sigma_covariance` states them."""
+    R = Rotation.from_matrix(H[:, :3, :3])
+    dev = (R.mean().inv() * R).as_rotvec()
+    return np.r_[H[:, :3, 3].std(axis=0, ddof=1), np.sqrt(np.sum(dev ** 2, axis=0) / (len(H) - 1))]
+
+
+def _bootstrap(ref: _Refined, count: int, seed) -> np.ndarray:
+    """(B, 4, 4) bootstrap re-solves of X (degenerate or failed resamples skipped)."""
     rng = np.random.default_rng(seed)
-    n = len(inp.H_gi)
     sols = []
     for _ in range(int(count)):
-        idx = rng.integers(0, n, n)
-        if len(np.unique(idx)) < 3:
-            continue
-        m = motion_report(inp.H_gi[idx])
-        if m.max_rotation < inp.min_rotation or m.second_axis < inp.min_second_axis:
-            continue
         try:
-            sols.append(ref.solve_again(idx))
+            X = ref.solve_again(rng)
         except (CalibError, ValueError, np.linalg.LinAlgError):  # a failed resample is not counted
             continue
+        if X is not None:
+            sols.append(X)
     return np.stack(sols) if len(sols) >= 3 else np.zeros((0, 4, 4))
+
+
+def _pose_resample(inp: _Inputs, rng: np.random.Generator) -> np.ndarray | None:
+    """Pose indices drawn with replacement, None when their motion is degenerate."""
+    n = len(inp.H_gi)
+    idx = rng.integers(0, n, n)
+    if len(np.unique(idx)) < 3:
+        return None
+    m = motion_report(inp.H_gi[idx])
+    return None if m.max_rotation < inp.min_rotation or m.second_axis < inp.min_second_axis else idx
+
+
+def _wild_residuals(prob: _Problem, X, B, J) -> list:
+    """Per frame: its whitened residuals (observed - predicted at zero robot error: points or pixels,
+    then the orientation) corrected for the share the fit of X and B absorbed, as ``(points (n, dim),
+    orientation (3,) or None)`` in the observations' units (m or px, rad).
+
+    A frame's residual e has covariance V - A M A^T (V: its noise and robot error, A: its rows of
+    the Jacobian in X and B, M: their covariance); ``V^1/2 (I - V^-1/2 A M A^T V^-1/2)^-1/2 V^-1/2 e``
+    has covariance V again. A uniform factor would under-correct the frames that carry a direction
+    of X (the few poses that tilt about one axis), the ones whose residuals the fit absorbs most."""
+    J = dense(J)
+    n = len(prob.obj)
+    M = np.linalg.pinv(J.T @ J)[:12, :12]
+    starts = np.r_[0, np.cumsum(prob.counts)] * prob.dim
+    n_pts = int(starts[-1])
+    n_rot = 3 * n if prob.rot_sigma is not None else 0
+    e = -prob.full(X, B)
+    out = []
+    for g in range(n):
+        rows = np.arange(starts[g], starts[g + 1])
+        if n_rot:
+            rows = np.r_[rows, n_pts + 3 * g + np.arange(3)]
+        A = J[rows, :12]
+        V = np.eye(len(rows))
+        if prob.robot_sigma is not None:
+            cols = 12 + 6 * g + np.arange(6)
+            G, P = J[rows][:, cols], J[n_pts + n_rot + 6 * g + np.arange(6)][:, cols]
+            V += G @ np.linalg.pinv(P.T @ P) @ G.T
+        lam, Q = np.linalg.eigh(V)
+        L, L_inv = (Q * np.sqrt(lam)) @ Q.T, (Q / np.sqrt(lam)) @ Q.T
+        mu, W = np.linalg.eigh(np.eye(len(rows)) - L_inv @ A @ M @ A.T @ L_inv)
+        eg = L @ ((W / np.sqrt(np.clip(mu, 0.05, None))) @ W.T) @ L_inv @ e[rows]
+        k = starts[g + 1] - starts[g]
+        pts = eg[:k].reshape(-1, prob.dim) * prob.weight
+        out.append((pts, eg[k:] * prob.rot_sigma if n_rot else None))
+    return out
+
+
+def _wild_problem(prob: _Problem, X, B, signs: np.ndarray, corrected: list) -> _Problem:
+    """The same poses with every frame's ``corrected`` residuals (:func:`_wild_residuals`) added back
+    to its prediction at zero robot error with the frame's sign."""
+    M = invert(X) @ invert(prob.H_gi) @ B
+    obs = []
+    for i, P in enumerate(prob.obj):
+        p = (M[i, :3, :3] @ P.T).T + M[i, :3, 3]
+        if prob.image:
+            p = cv2.projectPoints(p.reshape(-1, 1, 3), np.zeros(3), np.zeros(3), prob.K, prob.dist)[0].reshape(-1, 2)
+        obs.append(p + signs[i] * corrected[i][0])
+    R_obs = prob.R_obs
+    if R_obs is not None:
+        d = np.array([signs[i] * c[1] for i, c in enumerate(corrected)])
+        R_obs = M[:, :3, :3] @ Rotation.from_rotvec(d).as_matrix()
+    return _Problem(prob.H_gi, prob.obj, obs, prob.K, prob.dist, prob.weight, R_obs, prob.rot_sigma, prob.robot_sigma)
 
 
 def _uncertainty(inp: _Inputs, ref: _Refined, bootstrap: int, seed) -> _Uncertainty:
     """Stage 4: Gauss-Newton covariance of X; bootstrap sigmas over poses when requested."""
     cov6 = _rpy_cov(ref.X, ref.cov12[:6, :6])
+    local = np.sqrt(np.clip(np.diag(ref.cov12)[:6], 0, None))
     out = _Uncertainty(cov6, np.sqrt(np.diag(cov6)[:3]), np.sqrt(np.diag(cov6)[3:]),
-                       float(np.sqrt(np.trace(ref.cov12[3:6, 3:6]))), np.zeros((0, 4, 4)))
+                       float(np.sqrt(np.trace(ref.cov12[3:6, 3:6]))), np.zeros((0, 4, 4)), local, np.full(6, np.nan))
     if bootstrap <= 0:
         return out
-    boots = _bootstrap(inp, ref, bootstrap, seed)
+    boots = _bootstrap(ref, bootstrap, seed)
     if len(boots):
         Rb = Rotation.from_matrix(boots[:, :3, :3])
         dev = (Rb.mean().inv() * Rb).magnitude()
         out = _Uncertainty(cov6, boots[:, :3, 3].std(axis=0, ddof=1),
                            np.unwrap(Rb.as_euler("xyz"), axis=0).std(axis=0, ddof=1),
-                           float(np.sqrt(np.sum(dev ** 2) / (len(dev) - 1))), boots)
+                           float(np.sqrt(np.sum(dev ** 2) / (len(dev) - 1))), boots, local, bootstrap_sigma(boots))
     return out
 
 
@@ -551,7 +748,7 @@ def hand_eye(H_gi: ArrayLike, H_board_sensor: ArrayLike, object_points: Sequence
              point_sigma: float | ArrayLike = 1.0, rotation_sigma: float | ArrayLike | None = None,
              robot_sigma: tuple[float, float] | None = None, loss: str = "soft_l1", f_scale: float | None = None,
              bootstrap: int = 0, seed: SeedLike = None, min_rotation: float = np.deg2rad(15.0),
-             min_second_axis: float = np.deg2rad(5.0)) -> HandEyeResult:
+             min_second_axis: float = np.deg2rad(5.0), estimate_noise: bool = True) -> HandEyeResult:
     """Solve AX = XB for X = sensor -> flange, refined jointly with the board pose in RW.
 
     Parameters
@@ -583,9 +780,15 @@ def hand_eye(H_gi: ArrayLike, H_board_sensor: ArrayLike, object_points: Sequence
     loss, f_scale : robust loss of :func:`scipy.optimize.least_squares` and its scale (in units of
         the weighted residual: px for images, sigma-units for points). Default: 3x the robust
         spread of the best initial solution's residuals.
-    bootstrap : number of bootstrap re-solves over resampled poses (0 = covariance only).
+    bootstrap : number of bootstrap re-solves (0 = covariance only). With observations a wild
+        bootstrap by pose: the poses stay, each pose's residuals get a random sign (resampling whole
+        poses drops a third of them from each re-solve and inflates the sigma of a few-pose dataset);
+        poses only: poses resampled with replacement.
     seed : seed or numpy Generator for the bootstrap.
     min_rotation, min_second_axis : motion diversity required (radians); see :func:`check_motion`.
+    estimate_noise : with observations, estimate every group's noise (points or pixels, orientations,
+        robot translation and rotation) from the residuals, starting from the given sigmas
+        (``.noise_scale``); False: keep the given sigmas' ratios and scale them all by one factor.
 
     Returns
     -------
@@ -602,10 +805,12 @@ def hand_eye(H_gi: ArrayLike, H_board_sensor: ArrayLike, object_points: Sequence
     inp = _problem_from_inputs(H_gi, H_board_sensor, object_points, observed, K, dist, point_sigma,
                                rotation_sigma, robot_sigma, min_rotation, min_second_axis)
     start = _initial_guesses(inp)
-    ref = _refine(inp, start, loss, f_scale)
+    ref = _refine(inp, start, loss, f_scale, estimate_noise)
     unc = _uncertainty(inp, ref, bootstrap, seed)
     return HandEyeResult(H=ref.X, H_board_rw=ref.B, residuals=ref.per_pose, residual_unit="px" if inp.image else "m",
                          covariance=unc.covariance, sigma_xyz=unc.sigma_xyz, sigma_rpy=unc.sigma_rpy,
                          initial=start.initial, method_errors={**start.errors, "refined": ref.rms},
                          method_failures=start.failures, best_initial=start.best, motion=inp.motion,
-                         bootstrap=unc.bootstrap, sigma_rot=unc.sigma_rot, pose_noise=ref.noise)
+                         bootstrap=unc.bootstrap, sigma_rot=unc.sigma_rot, pose_noise=ref.noise,
+                         sigma_covariance=unc.sigma_covariance, sigma_bootstrap=unc.sigma_bootstrap,
+                         noise_scale=ref.noise_scale)

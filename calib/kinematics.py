@@ -11,8 +11,9 @@ reprojection errors (pixels / ``pixel_sigma``) and OCT corner errors (metres / `
 
 Stages: :class:`ArmViews` (observations, built by :func:`calib.calibrate.arm_from_calibrations`) -> :func:`observability` (which of the 36
 placement parameters this dataset can see; refuse with the parameter and the motion that would
-identify it) -> :func:`identify_arm` (one least-squares solve) -> uncertainty (Gauss-Newton
-covariance of the identified parameters, H_cg and H_og).
+identify it) -> :func:`identify_arm` (one least-squares solve; the camera's and the OCT's noise
+estimated from their residuals, :mod:`calib.noise`) -> uncertainty (Gauss-Newton covariance of the
+identified parameters, H_cg and H_og; optionally a wild bootstrap by view).
 """
 from __future__ import annotations
 
@@ -26,6 +27,7 @@ from scipy.optimize import least_squares
 from robots.identified import COMPONENTS, Chain, KinematicCorrection
 from robots.robot import Robot
 from robots.transforms import invert
+from robots.typing import SeedLike
 
 from .errors import CalibInputError, bad_input
 from .pose_ml import perturb
@@ -78,9 +80,25 @@ class Observability:
 
 
 @dataclass
+class ArmBootstrap:
+    """Wild bootstrap over views (see :func:`_bootstrap`).
+
+    sigma_delta : (n, 6) 1-sigma of the fitted placement parameters (NaN where not fitted).
+    sigma_H_cg, sigma_H_og : (6,) as :attr:`ArmCalibration.sigma_H_cg`. count : re-solves used.
+    """
+
+    sigma_delta: np.ndarray
+    sigma_H_cg: np.ndarray
+    sigma_H_og: np.ndarray
+    count: int
+
+
+@dataclass
 class ArmCalibration:
     """Result of :func:`identify_arm`: the correction, H_cg, H_og, board pose, residuals, and the
-    1-sigma of H_cg and H_og as (translation x, y, z (m), rotation vector x, y, z (rad))."""
+    1-sigma of H_cg and H_og as (translation x, y, z (m), rotation about the transform's own
+    x, y, z axes (rad)), from the Gauss-Newton covariance; ``noise`` the camera's (px) and the OCT's
+    (m) noise estimated from the residuals; ``bootstrap`` when requested."""
 
     correction: KinematicCorrection
     H_cg: np.ndarray
@@ -92,19 +110,35 @@ class ArmCalibration:
     camera_rms_px: float
     oct_rms_m: float
     covariance: np.ndarray
+    noise: dict = field(default_factory=dict)
+    bootstrap: ArmBootstrap | None = None
 
     def to_dict(self) -> dict:
         """The calibration file's ``kinematics`` section (with the observability report)."""
         from robots.files import to_jsonable
 
+        from .io import sigma_dict
+        from .noise import choose_sigma
+
         d = self.correction.to_dict()
         o = self.observability
-        d.update({"condition_number": o.condition, "not_identified": [parameter_name(j, c) for j, c in
-                                                                          zip(*np.nonzero(~o.identified))],
-                  "uncertainty_method": "Gauss-Newton covariance of the joint camera + OCT solve",
-                  "sigma_H_cg": {"translation_m": self.sigma_H_cg[:3], "rotation_rad": self.sigma_H_cg[3:]},
-                  "sigma_H_og": {"translation_m": self.sigma_H_og[:3], "rotation_rad": self.sigma_H_og[3:]},
-                  "camera_rms_px": self.camera_rms_px, "oct_rms_m": self.oct_rms_m})
+        fit = self.correction.identified
+        b = self.bootstrap
+        boot = b.sigma_delta[fit] if b else np.full(int(fit.sum()), np.nan)
+        use, chosen, why = choose_sigma(self.correction.sigma[fit], boot)
+        sigma = np.full(fit.shape, -1.0)
+        sigma[fit] = chosen
+        d.update({"sigma": sigma, "condition_number": o.condition,
+                  "not_identified": [parameter_name(j, c) for j, c in zip(*np.nonzero(~o.identified))],
+                  "uncertainty_method": "Gauss-Newton covariance of the joint camera + OCT solve, the camera's "
+                                        "and the OCT's noise estimated from the residuals"
+                                        + (f"; wild bootstrap by view ({b.count} re-solves)" if b else ""),
+                  "sigma_use": use, "sigma_why": why,
+                  "sigma_covariance": np.where(fit, self.correction.sigma, -1.0),
+                  "sigma_bootstrap": np.where(fit, b.sigma_delta, -1.0) if b else None,
+                  "sigma_H_cg": sigma_dict(self.sigma_H_cg, b.sigma_H_cg if b else np.full(6, np.nan)),
+                  "sigma_H_og": sigma_dict(self.sigma_H_og, b.sigma_H_og if b else np.full(6, np.nan)),
+                  "noise": self.noise, "camera_rms_px": self.camera_rms_px, "oct_rms_m": self.oct_rms_m})
         return to_jsonable(d)
 
 
@@ -281,18 +315,115 @@ def observability(robot: Robot, views: ArmViews, J: np.ndarray, n_free: int = 36
     return Observability(identified, sigma, structural, float(s[0] / max(s[-1], 1e-300)), missing)
 
 
+def _residual_groups(views: ArmViews) -> np.ndarray:
+    """Row groups of the joint solve's residuals: 0 camera pixels, 1 OCT points."""
+    n_cam = 2 * sum(len(o) for o in views.camera_object)
+    n_oct = 3 * sum(len(o) for o in views.oct_object)
+    return np.r_[np.zeros(n_cam, int), np.ones(n_oct, int)]
+
+
+#: Variance-component iterations of the joint solve and the agreement (of sigma) that ends them.
+NOISE_ITERATIONS = 4
+NOISE_TOLERANCE = 0.05
+
+
+def _solve(res: _Residuals, p0: np.ndarray, scale: np.ndarray):
+    return least_squares(res, p0, method="trf", x_scale=scale, loss="huber", f_scale=3.0,
+                         jac=lambda p: res.jacobian(p))
+
+
+def _fit_with_noise(chain, views, free, H_cg0, H_og0, B0, pixel_sigma, point_sigma, scale, iterations):
+    """The joint solve, the camera's and the OCT's noise re-estimated from their residuals
+    (:mod:`calib.noise`) and the solve repeated until they agree. Returns (residuals, solution)."""
+    from .noise import variance_factors
+
+    res = _Residuals(chain, views, free, H_cg0, H_og0, B0, pixel_sigma, point_sigma)
+    sol = _solve(res, np.zeros(res.n_free + 18), scale)
+    groups = _residual_groups(views)
+    for _ in range(iterations):
+        f = np.ones(2)
+        f[:groups.max() + 1] = variance_factors(sol.jac, sol.fun, groups)
+        if np.all(np.abs(np.sqrt(f) - 1) < NOISE_TOLERANCE):
+            break
+        _, X_cg, X_og, B = res.unpack(sol.x)
+        res = _Residuals(chain, views, free, X_cg, X_og, B, res.px * np.sqrt(f[0]), res.pt * np.sqrt(f[1]))
+        sol = _solve(res, np.r_[sol.x[:res.n_free], np.zeros(18)], scale)
+    return res, sol
+
+
+def _with_observations(views: ArmViews, pixels: np.ndarray, points: np.ndarray) -> ArmViews:
+    """The same views with the camera pixels (M, 2) and OCT points (K, 3) replaced (concatenated order)."""
+    cut_c = np.cumsum([len(o) for o in views.camera_object])[:-1]
+    cut_o = np.cumsum([len(o) for o in views.oct_object])[:-1]
+    return ArmViews(views.q_camera, views.camera_object, np.split(pixels, cut_c), views.K, views.dist,
+                    views.q_oct, views.oct_object, np.split(points, cut_o) if len(points) else [])
+
+
+def _local(H: np.ndarray, H0: np.ndarray) -> np.ndarray:
+    from scipy.spatial.transform import Rotation
+
+    return np.r_[H[:3, 3] - H0[:3, 3], Rotation.from_matrix(H0[:3, :3].T @ H[:3, :3]).as_rotvec()]
+
+
+def _view_rows(res: _Residuals) -> list:
+    """Row indices of every view in the joint solve's residuals (camera views, then OCT views)."""
+    n_c = 2 * len(res.cam_obj)
+    cam = [np.ravel(2 * np.flatnonzero(res.cam_idx == g)[:, None] + np.arange(2)) for g in range(len(res.v.q_camera))]
+    oct_ = [n_c + np.ravel(3 * np.flatnonzero(res.oct_idx == g)[:, None] + np.arange(3))
+            for g in range(len(res.v.q_oct))]
+    return [g for g in cam + oct_ if len(g)]
+
+
+def _bootstrap(res: _Residuals, sol, scale: np.ndarray, count: int, seed) -> ArmBootstrap:
+    """Wild bootstrap by view: every re-solve keeps the views (the design) and adds each view's
+    residuals back to its prediction with a random sign (one per view, so what a view's points share,
+    the arm's error at that pose, stays together), each view's residuals corrected for the share the
+    fit absorbed (:func:`calib.noise.cluster_corrected`).
+    Resampling whole views instead would drop a third of the joint configurations from each
+    re-solve, and with them the directions only those configurations identify."""
+    from .noise import cluster_corrected
+
+    rng = np.random.default_rng(seed)
+    v = res.v
+    _, X_cg, X_og, B = res.unpack(sol.x)
+    r = res(sol.x)  # (predicted - observed) / sigma
+    e = cluster_corrected(res.jacobian(sol.x), r, _view_rows(res))
+    n_c = 2 * len(res.cam_obj)
+    pred_cam = res.cam_uv + r[:n_c].reshape(-1, 2) * res.px
+    pred_oct = res.oct_obs + r[n_c:].reshape(-1, 3) * res.pt
+    e_cam, e_oct = e[:n_c].reshape(-1, 2) * res.px, e[n_c:].reshape(-1, 3) * res.pt
+    rows = []
+    for _ in range(int(count)):
+        w_c = rng.choice([-1.0, 1.0], len(v.q_camera))[res.cam_idx, None]
+        w_o = rng.choice([-1.0, 1.0], len(v.q_oct))[res.oct_idx, None]
+        sub = _with_observations(v, pred_cam - w_c * e_cam, pred_oct - w_o * e_oct)
+        rb = _Residuals(res.chain, sub, res.free, X_cg, X_og, B, res.px, res.pt)
+        d, c, o, _ = rb.unpack(_solve(rb, np.r_[sol.x[:res.n_free], np.zeros(18)], scale).x)
+        rows.append(np.r_[d[res.free], _local(c, X_cg), _local(o, X_og)])
+    a = np.array(rows).reshape(len(rows), -1)
+    sd = a.std(axis=0, ddof=1) if len(a) > 1 else np.full(a.shape[1], np.nan)
+    sigma = np.full(res.free.shape, np.nan)
+    sigma[res.free] = sd[:res.n_free]
+    k = res.n_free
+    return ArmBootstrap(sigma, sd[k:k + 6], sd[k + 6:k + 12], len(a))
+
+
 @single_blas_thread
 def identify_arm(robot: Robot, views: ArmViews, H_cg0: np.ndarray, H_og0: np.ndarray, B0: np.ndarray, *,
                  pixel_sigma: float = 0.15, point_sigma: float = 5e-6, allow_unidentified: bool = False,
-                 fit_weak: bool = False) -> ArmCalibration:
+                 fit_weak: bool = False, bootstrap: int = 0, seed: SeedLike = None,
+                 estimate_noise: bool = True) -> ArmCalibration:
     """One joint solve of the arm's placement errors, H_cg, H_og and the board pose.
 
     H_cg0, H_og0, B0 : starting values (the separate hand-eye solves). pixel_sigma (px) and
-    point_sigma (m): measurement noise that weights camera and OCT residuals.
+    point_sigma (m): measurement noise that weights camera and OCT residuals at the start; both are
+    then estimated from the residuals (``.noise``).
     allow_unidentified : keep going when structurally identifiable parameters are not seen by
     this dataset (they stay 0); otherwise CalibInputError names them and the motion needed.
     fit_weak : fit every structurally identifiable parameter (a minimal set), also those this dataset
     sees above the thresholds (their sigma says how well); default: only the identified ones.
+    bootstrap, seed : wild-bootstrap re-solves for ``.bootstrap`` (0: covariance only).
+    estimate_noise : False: keep the ratio of pixel_sigma to point_sigma (one common factor from the residuals).
     """
     if len(views.q_camera) < 3:
         raise bad_input(CalibInputError, "camera views", len(views.q_camera),
@@ -307,23 +438,25 @@ def identify_arm(robot: Robot, views: ArmViews, H_cg0: np.ndarray, H_og0: np.nda
         raise bad_input(CalibInputError, "calibration dataset", f"cannot identify {name}{more}",
                         f"{motion}; or accept an arm model without it (allow_unidentified / --partial)")
     free = obs.structural if fit_weak else obs.identified
-    res = _Residuals(chain, views, free, H_cg0, H_og0, B0, pixel_sigma, point_sigma)
     # x_scale from the identification thresholds: the Jacobian's own scale takes huge first steps along
     # weakly seen directions (H_og from few OCT volumes over one marker) and stalls there
     scale = np.r_[parameter_scale(robot.n)[free.ravel()], np.full(18, 1e-4)]
-    sol = least_squares(res, np.zeros(res.n_free + 18), method="trf", x_scale=scale, loss="huber", f_scale=3.0,
-                        jac=lambda p: res.jacobian(p))
+    res, sol = _fit_with_noise(chain, views, free, H_cg0, H_og0, B0, pixel_sigma, point_sigma, scale,
+                               NOISE_ITERATIONS if estimate_noise else 0)
     delta, X_cg, X_og, B = res.unpack(sol.x)
     J = res.jacobian(sol.x)
     r = res(sol.x)
-    s2 = float(np.sum(r ** 2) / max(r.size - sol.x.size, 1))
-    cov = np.linalg.pinv(J.T @ J) * s2
+    s2 = 1.0 if estimate_noise else float(np.sum(r ** 2) / max(r.size - sol.x.size, 1))
+    cov = np.linalg.pinv(J.T @ J) * s2  # unit variance when the noise is estimated from these residuals
+    # rotation columns perturb X right-multiplied (perturb), so H_cg's and H_og's sigmas are about their own axes
     sig = np.sqrt(np.clip(np.diag(cov), 0, None))
     sigma = np.full((robot.n, 6), np.nan)
     sigma[free] = sig[:res.n_free]
     k = res.n_free
     n_cam = sum(len(o) for o in views.camera_object)
-    cam_rms = float(np.sqrt(np.mean(r[:2 * n_cam] ** 2)) * pixel_sigma) if n_cam else float("nan")
-    oct_rms = float(np.sqrt(np.mean(r[2 * n_cam:] ** 2) * 3) * point_sigma) if len(r) > 2 * n_cam else float("nan")
+    cam_rms = float(np.sqrt(np.mean(r[:2 * n_cam] ** 2)) * res.px) if n_cam else float("nan")
+    oct_rms = float(np.sqrt(np.mean(r[2 * n_cam:] ** 2) * 3) * res.pt) if len(r) > 2 * n_cam else float("nan")
     corr = KinematicCorrection(robot.name, delta, sigma, free.copy())
-    return ArmCalibration(corr, X_cg, X_og, B, sig[k:k + 6], sig[k + 6:k + 12], obs, cam_rms, oct_rms, cov)
+    boot = _bootstrap(res, sol, scale, bootstrap, seed) if bootstrap > 0 else None
+    return ArmCalibration(corr, X_cg, X_og, B, sig[k:k + 6], sig[k + 6:k + 12], obs, cam_rms, oct_rms, cov,
+                          {"camera_px": res.px, "oct_m": res.pt}, boot)

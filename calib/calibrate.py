@@ -205,24 +205,27 @@ def calibrate_oct(dataset: Dataset | PathLike, board: CharucoBoard | None = None
 
 
 def calibrate_arm(dataset: Dataset | PathLike, board: CharucoBoard | None = None, *, marker_id: int | None = None,
-                  allow_unidentified: bool = False,
-                  progress: bool = False) -> tuple[ArmCalibration, CameraCalibration, OctCalibration]:
+                  allow_unidentified: bool = False, progress: bool = False, bootstrap: int = 0,
+                  seed: SeedLike = None) -> tuple[ArmCalibration, CameraCalibration, OctCalibration]:
     """The arm's kinematic errors with H_cg, H_og and the board in one solve (:mod:`calib.kinematics`).
 
     Starts from :func:`calibrate_camera` and :func:`calibrate_oct` on the same ``dataset`` (which
     must record the joints of every frame). Returns (ArmCalibration, CameraCalibration,
     OctCalibration). CalibInputError when the dataset's motion cannot identify a parameter that a
-    wider motion would (the message names both), unless ``allow_unidentified``.
+    wider motion would (the message names both), unless ``allow_unidentified``. ``bootstrap``,
+    ``seed``: wild-bootstrap re-solves of the joint solve beside its covariance (0: none).
     """
     ds = _dataset(dataset)
     board = _board(ds, board)
     cam = calibrate_camera(ds, board, progress=progress)
     octc = calibrate_oct(ds, board, marker_id=marker_id, progress=progress)
-    return arm_from_calibrations(ds, cam, octc, allow_unidentified=allow_unidentified), cam, octc
+    return arm_from_calibrations(ds, cam, octc, allow_unidentified=allow_unidentified, bootstrap=bootstrap,
+                                 seed=seed), cam, octc
 
 
 def arm_from_calibrations(ds: Dataset, cam: CameraCalibration, octc: OctCalibration, *,
-                          allow_unidentified: bool = False, fit_weak: bool = False) -> ArmCalibration:
+                          allow_unidentified: bool = False, fit_weak: bool = False, bootstrap: int = 0,
+                          seed: SeedLike = None) -> ArmCalibration:
     """The joint identification (:func:`calib.kinematics.identify_arm`) from a dataset's camera and
     OCT calibrations (their detections and hand-eye solves as the starting point)."""
     import robots
@@ -240,7 +243,7 @@ def arm_from_calibrations(ds: Dataset, cam: CameraCalibration, octc: OctCalibrat
                      [octc.targets[i].object_points for i in octc.used],
                      [octc.targets[i].observed_points for i in octc.used])
     return identify_arm(robots.load_robot(ds.robot), views, cam.result.H, octc.result.H, cam.result.H_board_rw,
-                        allow_unidentified=allow_unidentified, fit_weak=fit_weak)
+                        allow_unidentified=allow_unidentified, fit_weak=fit_weak, bootstrap=bootstrap, seed=seed)
 
 
 def arm_calibration_dict(ds: Dataset, cam: CameraCalibration, octc: OctCalibration, arm: ArmCalibration) -> dict:

@@ -23,16 +23,37 @@ def atomic_write_text(path: PathLike, text: str) -> Path:
     return _atomic_write_text(path, text, fsync=True)
 
 
+def sigma_dict(cov: ArrayLike, boot: ArrayLike) -> dict:
+    """The 1-sigma of one transform: ``translation_m`` (x, y, z, m) and ``rotation_rad`` (about its
+    own x, y, z axes, rad) to use, ``use`` and ``why`` (:func:`calib.noise.choose_sigma`), and
+    both estimates in the same form: ``covariance`` and ``bootstrap`` (None when none ran)."""
+    from .noise import choose_sigma
+
+    cov, boot = np.asarray(cov, float), np.asarray(boot, float)
+    use, sigma, why = choose_sigma(cov, boot)
+
+    def split(s: np.ndarray) -> dict:
+        return {"translation_m": s[:3], "rotation_rad": s[3:]}
+
+    return {**split(sigma), "use": use, "why": why, "covariance": split(cov),
+            "bootstrap": split(boot) if boot.size and np.all(np.isfinite(boot)) else None}
+
+
 def uncertainty_dict(res: HandEyeResult) -> dict:
-    """The ``uncertainty`` entry of one transform: the sigmas, the covariance's own sigmas beside the
-    bootstrap's, and which to use (``use``): the bootstrap when it ran (it resamples the poses, so
-    it carries pose-dependent errors the Gauss-Newton model omits), else the covariance."""
+    """The ``uncertainty`` entry of one transform: ``sigma`` (:func:`sigma_dict`: the covariance's and
+    the bootstrap's 1-sigma about the transform's own axes, which to use and why); ``sigma_xyz_m`` (m)
+    and ``sigma_rotation_rad`` (rotation angle, rad) are the ones to use; ``noise_scale``: the factor
+    on each given noise sigma estimated from the residuals; ``sigma_rpy_rad`` (roll, pitch, yaw, rad):
+    the bootstrap's when it ran, else the covariance's."""
     cov_xyz = np.sqrt(np.clip(np.diag(np.asarray(res.covariance, float))[:3], 0, None))
-    boot = len(res.bootstrap) > 0
-    return {"sigma_xyz_m": res.sigma_xyz, "sigma_rpy_rad": res.sigma_rpy, "sigma_rotation_rad": res.sigma_rot,
-            "covariance_6x6": res.covariance, "sigma_xyz_covariance_m": cov_xyz,
-            "method": "bootstrap over poses" if boot else "Gauss-Newton covariance",
-            "use": "bootstrap" if boot else "covariance",
+    sig = sigma_dict(res.sigma_covariance, res.sigma_bootstrap)
+    chosen = np.r_[sig["translation_m"], sig["rotation_rad"]]
+    return {"sigma_xyz_m": chosen[:3], "sigma_rpy_rad": res.sigma_rpy,
+            "sigma_rotation_rad": float(np.sqrt(np.sum(chosen[3:] ** 2))),
+            "covariance_6x6": res.covariance, "sigma_xyz_covariance_m": cov_xyz, "sigma": sig,
+            "method": "Gauss-Newton covariance" if sig["use"] == "covariance"
+            else "larger of covariance and bootstrap",
+            "use": sig["use"], "why": sig["why"], "noise_scale": res.noise_scale,
             "n_bootstrap": int(len(res.bootstrap))}
 
 

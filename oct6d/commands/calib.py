@@ -66,6 +66,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                    help="accept a model without the parameters this dataset cannot identify (refused otherwise)")
     a.add_argument("--merge-other-dataset", action="store_true",
                    help="merge into an --out calibration made from another dataset (refused otherwise)")
+    a.add_argument("--bootstrap", type=int, default=0,
+                   help="wild-bootstrap re-solves beside the covariance (default 0: covariance only)")
+    a.add_argument("--seed", type=seed, default=0, help="seed of the bootstrap (default 0)")
     a.add_argument("--quiet", action="store_true", help="no progress output")
     a.set_defaults(func=run_arm)
     from . import calib_poses
@@ -131,12 +134,16 @@ def _fmt_pose(H):
 def _summary(name, res, used, rejected, truth_H, unit):
     import numpy as np
 
+    from calib.noise import choose_sigma
     from robots.transforms import pose_error
 
-    lines = [f"{name}  ({len(used)} frames used, {len(rejected)} rejected)", "  " + _fmt_pose(res.H),
-             "  1-sigma  xyz " + " ".join(f"{1e3 * v:.3f}" for v in res.sigma_xyz) + " mm   rpy " +
-             " ".join(f"{np.rad2deg(v):.3f}" for v in res.sigma_rpy) + f" deg, rotation {np.rad2deg(res.sigma_rot):.3f} deg" +
-             (f"  (bootstrap, {len(res.bootstrap)} runs)" if len(res.bootstrap) else "  (covariance)")]
+    use, sig, why = choose_sigma(res.sigma_covariance, res.sigma_bootstrap)
+    lines = [f"{name}  ({len(used)} frames used, {len(rejected)} rejected)", "  " + _fmt_pose(res.H)]
+    for label, s in (("covariance", res.sigma_covariance), (f"bootstrap ({len(res.bootstrap)})", res.sigma_bootstrap)):
+        if np.all(np.isfinite(s)):
+            lines.append(f"  1-sigma {label:15s} xyz " + " ".join(f"{1e3 * v:.4f}" for v in s[:3]) +
+                         " mm   about own x y z " + " ".join(f"{np.rad2deg(v):.4f}" for v in s[3:]) + " deg")
+    lines.append(f"  use: {use} ({why})")
     scale = 1e3 if unit == "m" else 1.0
     u = "mm" if unit == "m" else "px"
     lines.append(f"  residual per frame: {scale * res.residuals.mean():.3f} +- {scale * res.residuals.std():.3f} {u}")
@@ -284,7 +291,8 @@ def run_arm(args: argparse.Namespace) -> int:
     out = Path(args.out)
     check_same_dataset(out, ds.id, args.merge_other_dataset)
     arm, cam, octc = calibrate_arm(ds, marker_id=None if args.marker < 0 else args.marker,
-                                   allow_unidentified=args.partial, progress=not args.quiet)
+                                   allow_unidentified=args.partial, progress=not args.quiet,
+                                   bootstrap=args.bootstrap, seed=args.seed)
     o = arm.observability
     print(f"arm: {int(o.identified.sum())} placement parameters identified of {int(o.structural.sum())} any motion "
           f"could identify; condition number {o.condition:.1f}")
@@ -293,9 +301,12 @@ def run_arm(args: argparse.Namespace) -> int:
     for j, c in zip(*np.nonzero(o.identified)):
         d, s = arm.correction.delta[j, c], arm.correction.sigma[j, c]
         unit, k = ("mm", 1e3) if c < 3 else ("deg", np.rad2deg(1.0))
-        print(f"  {parameter_name(j, c):38s} {k * d:+9.4f} +- {k * s:.4f} {unit}")
+        b = f" (bootstrap {k * arm.bootstrap.sigma_delta[j, c]:.4f})" if arm.bootstrap else ""
+        print(f"  {parameter_name(j, c):38s} {k * d:+9.4f} +- {k * s:.4f}{b} {unit}")
+    kin = arm.to_dict()
     print(f"  residuals: camera {arm.camera_rms_px:.3f} px, OCT {1e3 * arm.oct_rms_m:.4f} mm; "
-          "sigmas from the Gauss-Newton covariance")
+          f"noise estimated from them: camera {arm.noise['camera_px']:.3f} px, OCT {1e3 * arm.noise['oct_m']:.4f} mm")
+    print(f"  sigma to use: {kin['sigma_use']} ({kin['sigma_why']})")
     write_calibration(out, arm_calibration_dict(ds, cam, octc, arm), allow_other_dataset=args.merge_other_dataset)
     print(f"wrote {out} (robots.load_robot('{ds.robot}', calibration='{out}') loads the identified arm)")
     return 0

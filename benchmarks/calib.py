@@ -1,9 +1,10 @@
-"""Benchmarks of calib/: 3x3x3 median vs scipy.ndimage, the per-volume OCT target pipeline, and the
-pose-only hand-eye solve vs every OpenCV method.
+"""Benchmarks of calib/: 3x3x3 median vs scipy.ndimage, the per-volume OCT target pipeline, the
+pose-only hand-eye solve vs every OpenCV method, and the reported 1-sigma vs the spread of the errors.
 
     .venv/bin/python benchmarks/calib.py            # median 512^3 (scipy at 256^3, scaled x8), pipeline 512^3
     .venv/bin/python benchmarks/calib.py --full     # scipy also at 512^3 (~60 s)
     .venv/bin/python benchmarks/calib.py --only handeye --seeds 50
+    .venv/bin/python benchmarks/calib.py --only sigma --sigma-seeds 20 --bootstrap 20
 
 Prints, for each: ours, the baseline, and the ratio. Timings on shared cores under load are
 pessimistic: the script prints ``os.getloadavg()``.
@@ -181,6 +182,38 @@ def bench_arm_identification(seed: int = 0):
           f"(ratio {rms['nominal + hand-eye'] / rms['identified']:.1f}x)")
 
 
+def bench_sigma(seeds: int, bootstrap: int, hand_eye_arm: str, only: tuple = ("camera", "oct", "arm")):
+    """Per quantity: covariance 1-sigma, bootstrap 1-sigma (RMS over seeds) and the spread (std over
+    seeds) and RMS of the errors against the simulator's truth, for H_cg and H_og (calibrate_camera's
+    and calibrate_oct's solves, on ``hand_eye_arm``) and the joint identification on the rigid
+    uncalibrated arm (kinematic parameters, H_cg, H_og); ``only`` selects the blocks. Baseline: the
+    same covariance with the given noise levels kept (one common factor), the uncertainty before the
+    noise was estimated per group."""
+    from tests.calib.sigma_runs import arm_runs, hand_eye_runs, units, world
+
+    print(f"reported 1-sigma vs spread of the errors over {seeds} seeds ({bootstrap} bootstrap re-solves per seed; "
+          "sigmas are RMS over the seeds; within 1.5x wanted)")
+    w, w_arm = world(hand_eye_arm), world("rigid")
+    blocks = {"camera": ("H_cg, camera hand-eye (20 views, " + hand_eye_arm + " arm)",
+                         lambda b, **kw: hand_eye_runs(w, "camera", seeds, 20, b, **kw)),
+              "oct": ("H_og, OCT hand-eye (12 volumes, " + hand_eye_arm + " arm)",
+                      lambda b, **kw: hand_eye_runs(w, "oct", seeds, 12, b, **kw)),
+              "arm": ("joint identification (16 camera views, 6 OCT volumes, rigid uncalibrated arm)",
+                      lambda b, **kw: arm_runs(w_arm, seeds, 16, 6, b, **kw))}
+    for key in only:
+        label, run = blocks[key]
+        t = time.perf_counter()
+        r = run(bootstrap)
+        print(f"  {label}: {(time.perf_counter() - t) / seeds:.1f} s per seed")
+        for row in r.table(*units(r.names)):
+            print("    " + row)
+        q = r.ratios()
+        base = run(0, estimate_noise=False).ratios()[:, 0]
+        print(f"    worst disagreement (max of ratio, 1/ratio): ours {np.max(np.maximum(q, 1 / q)):.2f}; "
+              f"baseline covariance with the given noise levels {np.max(np.maximum(base, 1 / base)):.2f} "
+              f"(ratio {np.max(np.maximum(base, 1 / base)) / np.max(np.maximum(q, 1 / q)):.1f}x)", flush=True)
+
+
 def _pnp(obj, uv, K, dist):
     import cv2
 
@@ -202,8 +235,15 @@ def _fit3d(obj, o):
 def main():
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--full", action="store_true", help="run scipy's median at 512^3 too (~60 s)")
-    ap.add_argument("--only", choices=["median", "oct", "handeye", "arm"], default=None, help="run one benchmark")
+    ap.add_argument("--only", choices=["median", "oct", "handeye", "arm", "sigma"], default=None,
+                    help="run one benchmark")
     ap.add_argument("--seeds", type=int, default=30, help="seeds per noise mix of the hand-eye benchmark")
+    ap.add_argument("--sigma-seeds", type=int, default=20, help="seeds of the sigma agreement")
+    ap.add_argument("--bootstrap", type=int, default=20, help="bootstrap re-solves per seed of the sigma agreement")
+    ap.add_argument("--hand-eye-arm", choices=["calibrated", "rigid", "full"], default="calibrated",
+                    help="sigma agreement of the hand-eye solves: arm with known kinematics (repeatability only), "
+                         "the rigid uncalibrated arm, or with compliance and backlash")
+    ap.add_argument("--sigma-blocks", default="camera,oct,arm", help="blocks of the sigma agreement (comma-separated)")
     args = ap.parse_args()
     print(f"load average {os.getloadavg()[0]:.2f} on {os.cpu_count()} cores")
     if args.only in (None, "median"):
@@ -214,6 +254,8 @@ def main():
         bench_pose_only_hand_eye(args.seeds)
     if args.only in (None, "arm"):
         bench_arm_identification()
+    if args.only in (None, "sigma"):
+        bench_sigma(args.sigma_seeds, args.bootstrap, args.hand_eye_arm, tuple(args.sigma_blocks.split(",")))
 
 
 if __name__ == "__main__":

@@ -1,32 +1,45 @@
-"""The point-based hand-eye solve's reported 1-sigma against the spread of its errors over seeds."""
+"""Reported 1-sigma (Gauss-Newton covariance, wild bootstrap) against each other and against the
+spread of the errors over seeds, on small simulated datasets: H_og as calibrate_oct solves it (3-D
+corners, board orientations, per-pose robot errors, their noise levels estimated from the residuals)
+and the joint arm identification (kinematic parameters, H_cg, H_og). Few seeds and re-solves, so
+the agreement is pooled over the quantities (RMS of the variance ratios); one quantity's spread over
+8 seeds has ~25 % sampling error. Per quantity within 1.5x at 20 seeds: benchmarks/calib.py --only sigma."""
 import numpy as np
-from scipy.spatial.transform import Rotation
 
-from calib.handeye import hand_eye
-from robots import H_OG_PAPER
+from calib.noise import choose_sigma
 
-from .test_handeye import _oct_like
+from .sigma_runs import SigmaRuns, arm_runs, hand_eye_runs, units, world
 
-SEEDS = 24
-
-
-def _z_scores(robot_modelled: bool) -> np.ndarray:
-    """(SEEDS, 6) errors of H_og (x, y, z, roll, pitch, yaw) in units of the reported 1-sigma."""
-    rpy_true = Rotation.from_matrix(H_OG_PAPER[:3, :3]).as_euler("xyz")
-    out = []
-    for seed in range(SEEDS):
-        H_g, H_bs, obj, obs = _oct_like(100 + seed)
-        kw = {"robot_sigma": (15e-6, 3e-5)} if robot_modelled else {}
-        res = hand_eye(H_g, H_bs, obj, obs, point_sigma=[10e-6, 10e-6, 4e-6], **kw)
-        d_rpy = Rotation.from_matrix(res.H[:3, :3]).as_euler("xyz") - rpy_true
-        err = np.r_[res.H[:3, 3] - H_OG_PAPER[:3, 3], (d_rpy + np.pi) % (2 * np.pi) - np.pi]
-        out.append(err / np.sqrt(np.diag(res.covariance)))
-    return np.array(out)
+#: Largest pooled disagreement (as a sigma ratio); the per-group noise estimate and the per-view
+#: leverage correction of the bootstrap each moved a pooled ratio by more (23x and 1.5x).
+POOLED = 1.3
 
 
-def test_two_sigma_covers_about_95_percent_of_the_true_errors_when_the_robot_noise_is_modelled():
-    z = _z_scores(robot_modelled=True)
-    inside = np.mean(np.abs(z) < 2, axis=0)
-    assert np.all((inside >= 0.85) & (inside <= 1.0)), inside
-    assert np.all(np.sqrt(np.mean(z ** 2, axis=0)) < 1.5)  # and not far too large either
-    assert np.all(np.sqrt(np.mean(z ** 2, axis=0)) > 0.6)
+def _pooled(r: SigmaRuns) -> np.ndarray:
+    """(3,) RMS over the quantities of cov / spread, bootstrap / spread, cov / bootstrap."""
+    return np.sqrt(np.mean(r.ratios() ** 2, axis=0))
+
+
+def _check(r: SigmaRuns, columns: list) -> None:
+    p = _pooled(r)
+    msg = "\n".join(r.table(*units(r.names))) + f"\npooled cov/spread, boot/spread, cov/boot {np.round(p, 2)}"
+    assert np.all((p[columns] <= POOLED) & (p[columns] >= 1 / POOLED)), msg
+
+
+def test_oct_hand_eye_covariance_agrees_with_the_spread_and_with_the_bootstrap():
+    _check(hand_eye_runs(world("calibrated"), "oct", 8, 6, 0), [0])
+    _check(hand_eye_runs(world("calibrated"), "oct", 1, 12, 10), [2])  # the bootstrap needs poses >> 12 unknowns
+
+
+def test_kinematic_parameters_covariance_agrees_with_the_spread_and_with_the_bootstrap():
+    _check(arm_runs(world("rigid"), 6, 16, 6, 8, boot_seeds=1), [0, 2])
+
+
+def test_the_report_uses_the_covariance_when_the_bootstrap_agrees_and_the_larger_when_not():
+    cov = np.array([1.0, 2.0, 3.0])
+    use, sigma, why = choose_sigma(cov, cov * [1.2, 0.8, 1.4])
+    assert use == "covariance" and np.array_equal(sigma, cov) and "agree" in why
+    use, sigma, why = choose_sigma(cov, cov * [1.2, 0.5, 1.0])
+    assert use == "larger" and np.allclose(sigma, [1.2, 2.0, 3.0]) and "2.00x" in why
+    use, sigma, _ = choose_sigma(cov, np.full(3, np.nan))
+    assert use == "covariance" and np.array_equal(sigma, cov)

@@ -41,6 +41,7 @@ from robots.tool import Shape
 from robots.typing import ArrayLike
 
 from ..errors import PlanInputError, bad_input
+from .cover import SurfaceCover, surface_cover
 from .kinematics import frame_poses, joint_tables
 from .obb import centres_within, half_extents, pairs_close, point_distance, separated
 
@@ -81,6 +82,17 @@ def _bounding_radius(shape: Shape) -> float:
     return float(d[0])
 
 
+def _inflated_radius(shape: Shape, inflate: float) -> float:
+    """Bounding radius (m) of ``shape`` inflated as :func:`_geometry` does (a box grows on every face, so its
+    corners move by sqrt(3) * inflate)."""
+    d = np.asarray(shape.dims, float)
+    if shape.kind == "box":
+        return 0.5 * float(np.linalg.norm(d + 2 * inflate))
+    if shape.kind == "cylinder":
+        return float(np.hypot(d[0] + inflate, d[1] / 2 + inflate))
+    return float(d[0] + inflate)
+
+
 def inscribed_balls(shape: Shape) -> tuple[np.ndarray, np.ndarray]:
     """Balls inside ``shape`` (centres (m, 3) in the shape's frame, radii (m,), m): a row along its longest
     axis (a box's or a cylinder's; a sphere is its own ball), each as large as the shape allows there."""
@@ -119,6 +131,11 @@ def mesh_bvh(vertices: ArrayLike, faces: ArrayLike) -> fcl.BVHModel:
 #: of the mesh (the closest point is on one of them: the whole mesh's BVH gives the same distance)
 COMPACT_FRACTION = 0.05
 
+
+#: Spacing (m) of the points covering the object surface: the clearance and near-tissue bounds are loose by up to
+#: this; COVER_POINTS: about how many points a large coarse mesh may get (its spacing grows instead)
+COVER_SPACING = 0.002
+COVER_POINTS = 400_000
 
 #: How far (m) the object mesh may reach below the table top (meshing noise) before it is refused.
 TABLE_TOLERANCE = 0.001
@@ -200,20 +217,20 @@ class _CellBodies:
 
 @dataclass
 class _ObjectIndex:
-    """The object mesh as an FCL body and its broad phase (bounding sphere, vertex k-d tree).
+    """The object mesh as an FCL body and its broad phase (bounding sphere, k-d tree of covering points).
 
-    Every point of a triangle lies within its longest edge of one of its vertices, so the distance to the
-    surface is at least (distance to the nearest vertex) - ``max_edge``.
+    Every point of the surface lies within ``cover.radius`` of one of ``cover.points`` on the same face
+    (:mod:`planner.motion.cover`), so the distance to the surface is at least (distance to the nearest point) -
+    ``cover.radius``.
     """
 
     body: fcl.CollisionObject
     centre: np.ndarray       # (3,) centre of the bounding box (m)
     radius: float            # half the bounding-box diagonal (m)
-    tree: Any                # scipy cKDTree of the vertices
-    vertices: np.ndarray     # (n, 3) float
-    faces: np.ndarray        # (m, 3) int64
-    vertex_faces: np.ndarray  # (n, k) faces through each vertex, -1 padded
-    max_edge: float          # longest mesh edge (m)
+    tree: Any                # scipy cKDTree of the points
+    cover: SurfaceCover      # the covering points (m) and the faces each lies on
+    vertices: np.ndarray     # (n, 3) float, the mesh's
+    faces: np.ndarray        # (m, 3) int64, the mesh's
 
 
 def _check_clearances(margin: float, cell_margin: float, resolution: float) -> None:
@@ -255,17 +272,18 @@ def _cell_bodies(table_z: float | None, obstacles, obstacle_meshes, cell_margin:
 
 def _object_index(mesh, table_z: float | None, body: fcl.CollisionObject | None = None) -> _ObjectIndex:
     """The object mesh (refused when it reaches below the table top) as an FCL body (``body`` if given: the
-    mesh's own, e.g. from :func:`check_object_placement`) with its broad phase."""
+    mesh's own, e.g. from :func:`check_object_placement`) with its broad phase: points that cover the surface to
+    :data:`COVER_SPACING` (coarser for a large coarse mesh, :data:`COVER_POINTS`)."""
     from scipy.spatial import cKDTree
 
     check_above_table(mesh, table_z)
     lo, hi = np.asarray(mesh.bounds, float)
-    v = np.asarray(mesh.vertices, float)
-    e = np.asarray(mesh.edges_unique_length, float) if len(mesh.faces) else np.zeros(1)
+    v, f = np.asarray(mesh.vertices, float), np.asarray(mesh.faces, np.int64)
     if body is None:
-        body = fcl.CollisionObject(mesh_bvh(mesh.vertices, mesh.faces), fcl.Transform())
-    return _ObjectIndex(body, 0.5 * (lo + hi), 0.5 * float(np.linalg.norm(hi - lo)), cKDTree(v), v,
-                        np.asarray(mesh.faces, np.int64), np.asarray(mesh.vertex_faces, np.int64), float(e.max()))
+        body = fcl.CollisionObject(mesh_bvh(v, f), fcl.Transform())
+    spacing = max(COVER_SPACING, float(np.sqrt(4.0 * float(mesh.area) / COVER_POINTS)))
+    cov = surface_cover(v, f, spacing)
+    return _ObjectIndex(body, 0.5 * (lo + hi), 0.5 * float(np.linalg.norm(hi - lo)), cKDTree(cov.points), cov, v, f)
 
 
 class CollisionWorld:
@@ -359,6 +377,8 @@ class CollisionWorld:
                                          for k, mv in enumerate(self.moving)])
         self._centres = self._H[:, :3, 3]
         self._radii = np.array([m.radius for m in self.moving])
+        # the bounding radius of each shape as the object check inflates it (margin + resolution)
+        self._radii_near = np.array([_inflated_radius(m.shape, self.margin + self.resolution) for m in self.moving])
         self._half_swept = np.array([half_extents(m.shape, self.resolution) for m in self.moving]).reshape(-1, 3)
         self._moved_by = np.array([[j <= m.joint for j in range(len(self._joints.axes))] for m in self.moving])
 
@@ -462,13 +482,12 @@ class CollisionWorld:
         return getattr(self.moving[k], which)
 
     def _object_near(self, obj: _ObjectIndex, C) -> np.ndarray:
-        """(N, K) True where shape k at configuration n may lie within margin + resolution of the object."""
-        reach = self.margin + self.resolution
-        cand = centres_within(C, obj.centre, self._radii + obj.radius + reach)
+        """(N, K) True where shape k at configuration n, inflated by margin + resolution, may touch the object."""
+        cand = centres_within(C, obj.centre, self._radii_near + obj.radius)
         out = np.zeros(C.shape[:-1], bool)
         if cand.any():  # shape by shape, so that consecutive points follow one shape along the path
-            radii = np.broadcast_to(self._radii, C.shape[:-1]).T[cand.T]
-            out.T[cand.T] = self._vertex_within(np.swapaxes(C, 0, 1)[cand.T], radii + obj.max_edge + reach)
+            radii = np.broadcast_to(self._radii_near, C.shape[:-1]).T[cand.T]
+            out.T[cand.T] = self._cover_within(np.swapaxes(C, 0, 1)[cand.T], radii + obj.cover.radius)
         return out
 
     def _boxes_apart(self, H, pairs) -> np.ndarray:
@@ -494,8 +513,8 @@ class CollisionWorld:
         out = []
         res = self.resolution
         if self._obj is not None:
-            near = np.sqrt(np.sum((c - self._obj.centre) ** 2, axis=1)) <= self._radii + self._obj.radius + \
-                self.margin + res  # one configuration: a k-d tree query costs more than it saves
+            near = np.sqrt(np.sum((c - self._obj.centre) ** 2, axis=1)) <= self._radii_near + self._obj.radius
+            # one configuration: a k-d tree query costs more than it saves
             for k in np.flatnonzero(near):
                 if self._hit(self._sync(k, "near_object"), self.object):
                     out.append((self.moving[k].name, "object"))
@@ -747,8 +766,15 @@ class CollisionWorld:
             out["self"] = min(out["self"], self._dist(self._sync(i, "nominal"), self._sync(k, "nominal")))
         return out
 
-    def vertex_distance(self, points: ArrayLike) -> np.ndarray:
-        """(n,) distance (m) from each point (n, 3) in RW to the nearest object-mesh vertex (inf without object)."""
+    @property
+    def object_cover(self) -> float:
+        """Cover radius (m) of the object's broad phase (0 without object): every point of the surface lies within
+        it of a point that :meth:`cover_distance` measures."""
+        return 0.0 if self._obj is None else self._obj.cover.radius
+
+    def cover_distance(self, points: ArrayLike) -> np.ndarray:
+        """(n,) distance (m) from each point (n, 3) in RW to the nearest point covering the object surface (its
+        vertices and points on its long faces, :attr:`object_cover`; inf without object)."""
         P = np.atleast_2d(np.asarray(points, float))
         if self._obj is None:
             return np.full(len(P), np.inf)
@@ -757,20 +783,20 @@ class CollisionWorld:
     def near_object(self, points: ArrayLike, distance: float) -> np.ndarray:
         """(n,) bool: which of ``points`` (n, 3) in RW may lie within ``distance`` (m) of the object surface.
 
-        Conservative: every surface point lies within the longest mesh edge of a vertex, so a point is
-        "near" when its nearest vertex is within ``distance`` + that edge (all False without an object).
-        Exact for every point, with few k-d tree queries along a path: the distance to the nearest vertex is
+        Conservative: every surface point lies within :attr:`object_cover` of a covering point, so a point is
+        "near" when its nearest covering point is within ``distance`` + that radius (all False without an object).
+        Exact for every point, with few k-d tree queries along a path: the distance to the nearest covering point is
         1-Lipschitz, so every ``NEAR_STRIDE``-th point is queried and a point within the distance's slack of the
         last queried one is decided by that bound; the undecided rest are queried.
         """
         P = np.atleast_2d(np.asarray(points, float))
         if self._obj is None:
             return np.zeros(len(P), bool)
-        return self._vertex_within(P, np.full(len(P), distance + self._obj.max_edge))
+        return self._cover_within(P, np.full(len(P), distance + self._obj.cover.radius))
 
-    def _vertex_within(self, P: np.ndarray, limit: np.ndarray) -> np.ndarray:
-        """(n,) bool: the nearest object vertex of P[i] is within limit[i] (m), exactly. The distance to the
-        nearest vertex is 1-Lipschitz: every NEAR_STRIDE-th point is queried, a point whose distance to the last
+    def _cover_within(self, P: np.ndarray, limit: np.ndarray) -> np.ndarray:
+        """(n,) bool: the nearest covering point of P[i] is within limit[i] (m), exactly. The distance to the
+        nearest point is 1-Lipschitz: every NEAR_STRIDE-th point is queried, a point whose distance to the last
         queried one is within the slack is decided by that bound, and only the undecided rest are queried."""
         assert self._obj is not None
         tree = self._obj.tree
@@ -795,7 +821,7 @@ class CollisionWorld:
         if obj is None or not len(Q):
             return float("inf")
         d_v, _ = obj.tree.query(self.shape_poses(Q)[:, :, :3, 3])
-        lb = np.min(d_v - obj.max_edge - self._radii, axis=1) - 1e-9  # 1 nm: the two kinematics' rounding
+        lb = np.min(d_v - obj.cover.radius - self._radii, axis=1) - 1e-9  # 1 nm: the two kinematics' rounding
         best = float("inf")
         for n in np.argsort(lb, kind="stable"):
             if lb[n] >= best:
@@ -814,7 +840,7 @@ class CollisionWorld:
         # bounding radius); stop once the bound exceeds the best distance found
         c = self._centres
         d_v, _ = obj.tree.query(c)
-        lb = np.maximum(d_v - obj.max_edge - self._radii, 0.0)
+        lb = np.maximum(d_v - obj.cover.radius - self._radii, 0.0)
         best = float(below)
         for k in np.argsort(lb):
             if lb[k] >= best:
@@ -825,23 +851,24 @@ class CollisionWorld:
     def _shape_object_distance(self, obj: _ObjectIndex, k: int, best: float) -> float:
         """FCL distance (m) from moving shape k (true size, placed) to the object mesh, or a value >= ``best`` when
         it cannot be below it. The exact query runs on the triangles that can hold the closest point: with ``ub`` the
-        distance from the shape to its nearest mesh vertex (an upper bound), the closest point lies within ub of
-        the shape, so every vertex of its triangle within ub + max_edge."""
-        d = point_distance(self.moving[k].shape, self._H[k], obj.vertices)
+        distance from the shape to its nearest covering point (an upper bound), the closest point lies within ub of
+        the shape, so a covering point of its face within ub + cover. Only the points within that of the shape's
+        bounding ball are measured: those within ub0 + cover + radius of its centre, with ub0 the distance to the
+        centre's nearest point (>= ub)."""
+        shape, H, c = self.moving[k].shape, self._H[k], self._H[k][:3, 3]
+        ub0 = float(point_distance(shape, H, obj.cover.points[obj.tree.query(c)[1]][None])[0])
+        idx = np.asarray(obj.tree.query_ball_point(c, ub0 + obj.cover.radius + self._radii[k] + 1e-12), np.int64)
+        d = point_distance(shape, H, obj.cover.points[idx])
         ub = float(d.min())
-        if ub - obj.max_edge >= best:  # every mesh point is within max_edge of a vertex
-            return ub - obj.max_edge
+        if ub - obj.cover.radius >= best:  # every surface point is within cover of a point
+            return ub - obj.cover.radius
         target = obj.body
         if ub > 0:  # not touching: a BVH of the few candidate triangles is much cheaper to query than the whole mesh
-            vf = obj.vertex_faces[d <= ub + obj.max_edge].ravel()
-            keep = np.zeros(len(obj.faces), bool)  # the candidate faces, in face order (np.unique's set, by marks)
-            keep[vf[vf >= 0]] = True
-            if keep.sum() < COMPACT_FRACTION * len(keep):  # else building the BVH costs more than querying the mesh's
-                tri = obj.faces[keep]
-                used = np.zeros(len(obj.vertices), bool)  # only the vertices these triangles use, renumbered in order
-                used[tri.ravel()] = True
-                local = np.cumsum(used) - 1
-                target = fcl.CollisionObject(mesh_bvh(obj.vertices[used], local[tri]), fcl.Transform())
+            faces = obj.cover.faces_of(idx[d <= ub + obj.cover.radius])  # the candidate faces, in face order
+            if len(faces) < COMPACT_FRACTION * len(obj.faces):  # else building the BVH costs more than the mesh query
+                tri = obj.faces[faces]
+                used, local = np.unique(tri, return_inverse=True)  # only the vertices these triangles use, in order
+                target = fcl.CollisionObject(mesh_bvh(obj.vertices[used], local.reshape(tri.shape)), fcl.Transform())
         return self._dist(self._sync(k, "nominal"), target)
 
     def _dist(self, a, b) -> float:

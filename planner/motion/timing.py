@@ -182,6 +182,23 @@ def _dense_ratio(traj: JointTrajectory, lim: Limits, jac, dt: float, near=None) 
     return float(r)
 
 
+def zone_edges(inside: Callable[[np.ndarray], np.ndarray], grid: np.ndarray) -> np.ndarray:
+    """Path parameters where the path enters or leaves the near zone between grid points, located by bisection
+    to within 2**-EDGE_BISECTIONS of the grid spacing and taken on the inside end: a grid point there bounds the
+    probe speed where the zone begins, instead of a spline between a free and a limited grid point overshooting
+    into it (the dense check then slowed the whole segment, by a factor that moved with the edge)."""
+    m = inside(grid)
+    k = np.flatnonzero(m[:-1] != m[1:])
+    if not k.size:
+        return np.zeros(0)
+    lo, hi, lo_in = grid[k].copy(), grid[k + 1].copy(), m[k]
+    for _ in range(EDGE_BISECTIONS):
+        mid = 0.5 * (lo + hi)
+        same = inside(mid) == lo_in
+        lo, hi = np.where(same, mid, lo), np.where(same, hi, mid)
+    return np.where(lo_in, lo, hi)
+
+
 def near_grid(mask: np.ndarray) -> np.ndarray:
     """The grid points where the probe speed limit applies: those near the tissue and their neighbours.
 
@@ -258,6 +275,8 @@ def time_path(waypoints: ArrayLike, lim: Limits, jac: ProbeKinematics | None = N
                         "a path needs two distinct configurations; skip zero-length moves")
     n_grid = int(min(400, 60 + 20 * (len(W) - 1)))
     grid = np.linspace(0.0, 1.0, n_grid)
+    if lim.cartesian_speed is not None and jac is not None and near is not None:
+        grid = np.union1d(grid, zone_edges(lambda u: near(path(u)), grid))
     dqs = path(grid, 1)
     if lim.cartesian_speed is not None and jac is not None:
         qs = path(grid)

@@ -6,7 +6,7 @@ import pytest
 from scipy.spatial.transform import Rotation
 
 import robots
-from planner.motion.collision import CollisionWorld
+from planner.motion.collision import COVER_SPACING, CollisionWorld
 from planner.motion.kinematics import ProbeKinematics
 from planner.motion.obb import half_extents, point_distance, separated
 from robots.tool import Shape
@@ -144,6 +144,25 @@ def test_min_object_clearance_equals_the_minimum_over_configurations(cell):
     assert world.min_object_clearance(Q[:0]) == np.inf
 
 
+def test_object_clearance_on_a_mesh_with_long_edges_equals_fcl_on_the_whole_mesh(cell):
+    """A slab of 12 triangles (edges up to 157 mm): the pruned clearance (broad phase on a split copy, exact query
+    on candidate triangles) equals FCL's distance from every shape to the whole original mesh, to FCL's GJK
+    accuracy (a few um; a missed triangle would cost millimetres)."""
+    import trimesh
+
+    m = trimesh.creation.box((0.12, 0.10, 0.02))
+    m.apply_translation(np.asarray(cell.object_site) + [0, 0, 0.01])
+    world = CollisionWorld(cell.robot, cell.tool, object_mesh=m, table_z=cell.table_z)
+    assert world.object_cover <= COVER_SPACING < float(m.edges_unique_length.max())
+    rng = np.random.default_rng(5)
+    Q = np.clip(np.array([-0.21, 1.08, 0.54, 0.19, 0.4, 1.48]) + rng.normal(0, 0.1, (40, 6)),  # the lens near the slab
+                cell.robot.q_min, cell.robot.q_max)
+    pruned = np.array([world.object_clearance(q) for q in Q])
+    whole = np.array([world.clearance(q)["object"] for q in Q])
+    np.testing.assert_allclose(np.maximum(pruned, 0), np.maximum(whole, 0), rtol=0, atol=1e-5)  # FCL box-triangle GJK: ~4 um
+    assert (whole < 0.02).sum() >= 5 and (whole > 0.05).any()
+
+
 def test_near_object_is_exact_along_paths_and_scattered_points(cell):
     """The bounded near-tissue test equals the nearest-vertex rule at every point, dense paths and scattered ones."""
     import trimesh
@@ -155,7 +174,8 @@ def test_near_object_is_exact_along_paths_and_scattered_points(cell):
     c = m.bounds.mean(axis=0)
     walk = c + np.cumsum(rng.normal(0, 0.0004, (4000, 3)), axis=0) + [0, 0, 0.07]  # 0.4 mm steps over the top
     P = np.vstack([walk, c + rng.uniform(-0.12, 0.12, (500, 3))])
-    d, edge = world.vertex_distance(P), float(m.edges_unique_length.max())
+    d, edge = world.cover_distance(P), world.object_cover
+    assert 0 < edge <= min(COVER_SPACING, float(m.edges_unique_length.max()))
     for dist in (0.005, 0.03, 0.06):
         expect = d <= dist + edge
         assert 0 < expect.mean() < 1

@@ -73,8 +73,9 @@ def _rapid(plan, folder: Path, robot, tool, options, rep) -> tuple:
     from .export import plan_waypoints, write_waypoints
     from .rapid import round_trip, write_rapid
 
-    files = write_rapid(plan, folder, robot=robot, tool=tool, options=options, verdict=rep, allow_infeasible=True)
-    wps = plan_waypoints(plan, robot)
+    wps = plan_waypoints(plan, robot, tolerance=options.via_tolerance)  # the program's and the files' own
+    files = write_rapid(plan, folder, robot=robot, tool=tool, options=options, verdict=rep, allow_infeasible=True,
+                        waypoints=wps)
     paths = (write_waypoints(folder / "waypoints.csv", wps, plan), write_waypoints(folder / "waypoints.json", wps, plan))
     hooks = (options.hook.routine,)
     external = (options.hook.proc,) if options.hook.mode == "call" else ()

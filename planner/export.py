@@ -27,6 +27,7 @@ from robots.fields import integer, number, number_array, string
 from robots.files import atomic_write_text
 
 from .errors import PlanError, PlanInputError, bad_input
+from .motion.kinematics import ProbeKinematics
 from .plan import CoveragePlan
 
 if TYPE_CHECKING:
@@ -101,24 +102,18 @@ def _via_times(traj, ta: float, tb: float, tol: float, n_check: int = 16, depth:
             + _via_times(traj, tm, tb, tol, n_check, depth + 1))
 
 
-def segment_peak_speeds(robot: Robot, traj: JointTrajectory, ta: float, tb: float, H_tcp_flange: np.ndarray, n: int = 33) -> tuple[float, float]:
+def segment_peak_speeds(robot: Robot, traj: JointTrajectory, ta: float, tb: float, H_tcp_flange: np.ndarray, n: int = 33,
+                        kin: ProbeKinematics | None = None) -> tuple[float, float]:
     """Peak TCP speed (m/s) and tool angular speed (rad/s) of ``traj`` on [ta, tb], sampled at ``n`` times.
 
-    Speeds come from the Jacobian of the flange (exact at each sample), with the TCP at
-    ``H_tcp_flange`` (e.g. H_og). The sampled peak never exceeds the true peak.
+    Speeds come from the kinematics of the flange (exact at each sample, batched), with the TCP at
+    ``H_tcp_flange`` (e.g. H_og); ``kin``: that TCP's :class:`ProbeKinematics`, when the caller has it. The
+    sampled peak never exceeds the true peak.
     """
     ts = np.linspace(ta, tb, n)
     Q, dQ = traj(ts), traj(ts, 1)
-    r = np.asarray(H_tcp_flange, float)[:3, 3]
-    v_best, w_best = 0.0, 0.0
-    for q, dq in zip(Q, dQ):
-        J = robot.jacobian(q, robot.flange_frame, "world")
-        tw = J @ dq
-        R = robot.fk(q, robot.flange_frame)[:3, :3]
-        v = tw[:3] + np.cross(tw[3:], R @ r)
-        v_best = max(v_best, float(np.linalg.norm(v)))
-        w_best = max(w_best, float(np.linalg.norm(tw[3:])))
-    return v_best, w_best
+    kin = kin or ProbeKinematics(robot, H_tcp_flange)
+    return float(np.max(kin.speeds(Q, dQ))), float(np.max(kin.angular_speeds(Q, dQ)))
 
 
 def _check_passage(traj, t: float, q, what: str) -> None:
@@ -128,17 +123,18 @@ def _check_passage(traj, t: float, q, what: str) -> None:
                         "the trajectory must pass through every scan pose, approach point and home at its time; re-plan")
 
 
-def _move_to(out: list, plan, robot, H_tcp, ta: float, tb: float, end: tuple, vias: bool, tolerance: float) -> None:
+def _move_to(out: list, plan, robot, kin: ProbeKinematics, ta: float, tb: float, end: tuple, vias: bool,
+             tolerance: float) -> None:
     """Append the (via points and the) end point ``end`` = (kind, patch id, scan index, q) of the motion
-    on [ta, tb], each with the planned peak speeds of the segment ending there."""
+    on [ta, tb], each with the planned peak speeds of the segment ending there (``kin``: the TCP's)."""
     traj = plan.trajectory
     kind, pid, k, q = end
     inner = _via_times(traj, ta, tb, tolerance) if vias else []
     edges = [ta] + inner + [tb]
     for j, tv in enumerate(inner):
-        v, w = segment_peak_speeds(robot, traj, edges[j], edges[j + 1], H_tcp)
+        v, w = segment_peak_speeds(robot, traj, edges[j], edges[j + 1], kin.H_og, kin=kin)
         out.append(Waypoint(len(out), float(tv), "via", int(pid), k, traj(tv), v, w))
-    v, w = segment_peak_speeds(robot, traj, edges[-2], edges[-1], H_tcp) if tb > ta else (0.0, 0.0)
+    v, w = segment_peak_speeds(robot, traj, edges[-2], edges[-1], kin.H_og, kin=kin) if tb > ta else (0.0, 0.0)
     _check_passage(traj, tb, q, f"{kind} {k} (patch {pid})")
     out.append(Waypoint(len(out), float(tb), kind, int(pid), k, np.asarray(q, float).copy(), v, w))
 
@@ -148,18 +144,19 @@ def _approach_waypoints(plan: CoveragePlan, robot, H_tcp, tolerance: float) -> l
     ap, times, traj = plan.approach, np.asarray(plan.scan_times, float), plan.trajectory
     assert ap is not None and traj is not None
     _check_passage(traj, 0.0, ap.home, "home (start)")
+    kin = ProbeKinematics(robot, H_tcp)
     out = [Waypoint(0, 0.0, "home", int(plan.order[0]), 0, np.asarray(ap.home, float).copy(), 0.0, 0.0)]
     t_prev = 0.0
     for k, pid in enumerate(plan.order):
         q_scan = np.asarray(plan.patch(pid).q, float)
-        _move_to(out, plan, robot, H_tcp, t_prev, float(ap.arrive[k]), ("approach", pid, k, ap.q[k]), True, tolerance)
-        _move_to(out, plan, robot, H_tcp, float(ap.arrive[k]), float(times[k]), ("scan", pid, k, q_scan), False,
+        _move_to(out, plan, robot, kin, t_prev, float(ap.arrive[k]), ("approach", pid, k, ap.q[k]), True, tolerance)
+        _move_to(out, plan, robot, kin, float(ap.arrive[k]), float(times[k]), ("scan", pid, k, q_scan), False,
                  tolerance)
-        _move_to(out, plan, robot, H_tcp, float(times[k] + plan.dwell), float(ap.leave[k]),
+        _move_to(out, plan, robot, kin, float(times[k] + plan.dwell), float(ap.leave[k]),
                  ("retract", pid, k, ap.q[k]), False, tolerance)
         t_prev = float(ap.leave[k])
     n = len(plan.order) - 1
-    _move_to(out, plan, robot, H_tcp, t_prev, traj.duration, ("home", plan.order[-1], n, ap.home), True, tolerance)
+    _move_to(out, plan, robot, kin, t_prev, traj.duration, ("home", plan.order[-1], n, ap.home), True, tolerance)
     return out
 
 

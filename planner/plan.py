@@ -32,6 +32,7 @@ reason text per patch) are read into the same types.
 """
 from __future__ import annotations
 
+import json
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING
@@ -39,7 +40,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from robots.fields import integer, number, number_array, string
-from robots.files import atomic_write_json, read_json, to_jsonable
+from robots.files import atomic_write_text, read_json, to_jsonable
 
 from .coverage.patch import Patch
 from .errors import PlanInputError, bad_input
@@ -367,11 +368,15 @@ class CoveragePlan:
 
 
 def save_plan(plan: CoveragePlan, path: PathLike) -> Path:
-    """Write ``plan`` as JSON to ``path`` atomically (temp file in the same folder + os.replace)."""
+    """Write ``plan`` as JSON to ``path`` atomically (temp file in the same folder + os.replace), without
+    indentation: the trajectory (~10^5 pieces: tens of MB for a long plan) is written by the compiled encoder,
+    which Python's indenting one is ~3x slower than; its lists of finite floats skip the numpy conversion."""
     path = Path(path)
     if path.is_dir():
         raise bad_input(PlanInputError, "path", str(path), "give a file name such as plan.json, not a folder")
-    return atomic_write_json(path, plan.to_dict(), keep_nonfinite=True)
+    d = plan.to_dict()
+    body = {k: v if k == "trajectory" else to_jsonable(v, keep_nonfinite=True) for k, v in d.items()}
+    return atomic_write_text(path, json.dumps(body))
 
 
 def load_plan(path: PathLike) -> CoveragePlan:

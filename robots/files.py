@@ -259,6 +259,8 @@ def to_jsonable(x: Any, *, keep_nonfinite: bool = False) -> Any:
     if isinstance(x, (list, tuple)):
         return [to_jsonable(v, keep_nonfinite=keep_nonfinite) for v in x]
     if isinstance(x, np.ndarray):
+        if x.dtype.kind in "biu" or (x.dtype.kind == "f" and (keep_nonfinite or bool(np.isfinite(x).all()))):
+            return x.tolist()  # plain Python numbers already: no per-element pass
         return to_jsonable(x.tolist(), keep_nonfinite=keep_nonfinite)
     if isinstance(x, np.bool_):
         return bool(x)

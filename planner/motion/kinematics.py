@@ -169,7 +169,8 @@ class ProbeKinematics:
         pj, Hf = self._tables.frame_joint["flange"]
         if pj < 0:
             raise bad_input(PlanInputError, "robot flange frame", robot.flange_frame, "no joint moves it: not an arm")
-        self._joint, self._H = pj, Hf @ np.asarray(H_og, float)
+        self.H_og = np.asarray(H_og, float).copy()
+        self._joint, self._H = pj, Hf @ self.H_og
         up, j = set(), pj
         while j >= 0:
             up.add(j)
@@ -205,6 +206,14 @@ class ProbeKinematics:
         J = np.cross(z, p[:, None, :] - oMi[:, :, :3, 3]) * self._moves[None, :, None]
         J = np.transpose(J, (0, 2, 1))
         return J[0] if q.ndim == 1 else J
+
+    def angular_speeds(self, Q: ArrayLike, dQ: ArrayLike) -> np.ndarray:
+        """(N,) angular speed (rad/s) of the flange (and of the point's frame) for Q (N, 6) rad, dQ (N, 6) rad/s."""
+        Q = np.atleast_2d(np.asarray(Q, float))
+        dQ = np.atleast_2d(np.asarray(dQ, float))
+        oMi = joint_placements(self._tables, Q)
+        z = np.einsum("njab,jb->nja", oMi[:, :, :3, :3], self._tables.axes) * self._moves[None, :, None]
+        return np.linalg.norm(np.einsum("nja,nj->na", z, dQ), axis=1)
 
     def speeds(self, Q: ArrayLike, dQ: ArrayLike) -> np.ndarray:
         """(N,) speed (m/s) of the point for joint positions Q (N, 6) rad and rates dQ (N, 6) rad/s."""

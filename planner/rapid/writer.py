@@ -332,8 +332,10 @@ def _target_folder(out_dir: Path, names, overwrite: bool) -> Path:
 
 
 def write_rapid(plan: CoveragePlan, out_dir: PathLike, robot: Robot | None = None, tool: Tool | None = None, options: RapidOptions | None = None,
-                overwrite: bool = False, verdict: FeasibilityReport | None = None, allow_infeasible: bool = False) -> RapidFiles:
-    """Write ``plan`` as RAPID (.pgf + .mod files) into ``out_dir``; returns the paths.
+                overwrite: bool = False, verdict: FeasibilityReport | None = None, allow_infeasible: bool = False,
+                waypoints: list[Waypoint] | None = None) -> RapidFiles:
+    """Write ``plan`` as RAPID (.pgf + .mod files) into ``out_dir``; returns the paths. ``waypoints``: the plan's
+    :func:`planner.export.plan_waypoints` at ``options.via_tolerance``, when the caller has them.
 
     The plan is re-validated first (:func:`planner.plan_checks.check_exportable`: validity flag,
     joint limits, dwell, timing): a plan that fails is refused. ``verdict`` (a FeasibilityReport)
@@ -354,7 +356,7 @@ def write_rapid(plan: CoveragePlan, out_dir: PathLike, robot: Robot | None = Non
     if verdict is not None and not verdict.feasible and not allow_infeasible:
         raise bad_input(PlanInputError, "plan verdict", "NOT FEASIBLE: " + "; ".join(verdict.reasons),
                         "re-plan, or pass allow_infeasible=True (CLI: --allow-infeasible) to export it anyway")
-    texts = render_rapid(plan, robot, tool, options, verdict=verdict)
+    texts = render_rapid(plan, robot, tool, options, waypoints, verdict=verdict)
     out_dir = Path(out_dir)
     tmp = _target_folder(out_dir, texts, overwrite)
     try:

@@ -108,6 +108,7 @@ def test_probe_kernel_matches_pinocchio(cell):
         J = r.jacobian(q, r.flange_frame)  # (6, 6) world-aligned at the flange origin: v, w
         v = J[:3] @ dq + np.cross(J[3:] @ dq, Hf[:3, :3] @ H_og[:3, 3])
         assert s == pytest.approx(np.linalg.norm(v), rel=1e-10)
+        assert kin.angular_speeds(q[None], dq[None])[0] == pytest.approx(np.linalg.norm(J[3:] @ dq), rel=1e-10)
     np.testing.assert_allclose(kin.speeds(Q, dQ), S)
     np.testing.assert_allclose(kin.points(Q), P)
 

@@ -154,19 +154,25 @@ def _path(waypoints) -> tuple[JointTrajectory | None, np.ndarray, np.ndarray]:
     return cubic_spline(ss, W, natural=True), ss, W
 
 
-def _edge_speeds(traj: JointTrajectory, jac, near, t: np.ndarray, inside: np.ndarray) -> np.ndarray:
-    """Probe speeds (m/s) where the trajectory crosses the near zone's edge, each crossing between two samples
-    ``t`` located by bisection to within 2**-EDGE_BISECTIONS of their spacing, taken on its inside end."""
-    k = np.flatnonzero(inside[:-1] != inside[1:])
+def _crossings(inside: Callable[[np.ndarray], np.ndarray], x: np.ndarray, m: np.ndarray) -> np.ndarray:
+    """Where the zone test ``inside`` (over increasing parameters ``x``, values ``m`` there) changes between two
+    neighbours, located by bisection to within 2**-EDGE_BISECTIONS of their spacing, taken on the inside end."""
+    k = np.flatnonzero(m[:-1] != m[1:])
     if not k.size:
         return np.zeros(0)
-    lo, hi, lo_in = t[k].copy(), t[k + 1].copy(), inside[k]
+    lo, hi, lo_in = x[k].copy(), x[k + 1].copy(), m[k]
     for _ in range(EDGE_BISECTIONS):
         mid = 0.5 * (lo + hi)
-        same = near(traj(mid)) == lo_in
+        same = inside(mid) == lo_in
         lo, hi = np.where(same, mid, lo), np.where(same, hi, mid)
-    at = np.where(lo_in, lo, hi)
-    return probe_speeds(jac, traj(at), traj(at, 1))
+    return np.where(lo_in, lo, hi)
+
+
+def _edge_speeds(traj: JointTrajectory, jac, near, t: np.ndarray, inside: np.ndarray) -> np.ndarray:
+    """Probe speeds (m/s) where the trajectory crosses the near zone's edge between two samples ``t`` (``inside``:
+    the zone test there), each crossing located by :func:`_crossings`."""
+    at = _crossings(lambda u: near(traj(u)), t, inside)
+    return probe_speeds(jac, traj(at), traj(at, 1)) if len(at) else np.zeros(0)
 
 
 def _dense_ratio(traj: JointTrajectory, lim: Limits, jac, dt: float, near=None) -> float:
@@ -183,20 +189,11 @@ def _dense_ratio(traj: JointTrajectory, lim: Limits, jac, dt: float, near=None) 
 
 
 def zone_edges(inside: Callable[[np.ndarray], np.ndarray], grid: np.ndarray) -> np.ndarray:
-    """Path parameters where the path enters or leaves the near zone between grid points, located by bisection
-    to within 2**-EDGE_BISECTIONS of the grid spacing and taken on the inside end: a grid point there bounds the
-    probe speed where the zone begins, instead of a spline between a free and a limited grid point overshooting
-    into it (the dense check then slowed the whole segment, by a factor that moved with the edge)."""
-    m = inside(grid)
-    k = np.flatnonzero(m[:-1] != m[1:])
-    if not k.size:
-        return np.zeros(0)
-    lo, hi, lo_in = grid[k].copy(), grid[k + 1].copy(), m[k]
-    for _ in range(EDGE_BISECTIONS):
-        mid = 0.5 * (lo + hi)
-        same = inside(mid) == lo_in
-        lo, hi = np.where(same, mid, lo), np.where(same, hi, mid)
-    return np.where(lo_in, lo, hi)
+    """Path parameters where the path enters or leaves the near zone between grid points (:func:`_crossings`): a
+    grid point there bounds the probe speed where the zone begins, instead of a spline between a free and a
+    limited grid point overshooting into it (the dense check then slowed the whole segment, by a factor that
+    moved with the edge)."""
+    return _crossings(inside, grid, inside(grid))
 
 
 def near_grid(mask: np.ndarray) -> np.ndarray:

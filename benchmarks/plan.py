@@ -19,8 +19,11 @@ Baselines measured in the same run:
 
 * before / after (``--before REV``): the same 60 deg cap planned by the library at a git revision of this
   repository, in a fresh interpreter after the same warm-up: time per planned patch, CPU and wall.
+* long mesh edges (``--tissue-before REV``): the demo's tissue phantom (120 x 100 mm, 98,640 faces, slivers up
+  to 78 mm long on its underside and walls), its whole visible surface planned in 6D by ours and by the
+  library at REV, in fresh interpreters: CPU by stage, the same plan or not.
 
-Usage: .venv/bin/python benchmarks/plan.py [--quick | --cap60] [--before REV]
+Usage: .venv/bin/python benchmarks/plan.py [--quick | --cap60] [--before REV] [--tissue-before REV]
 """
 from __future__ import annotations
 
@@ -135,6 +138,55 @@ json.dump({{"wall": time.perf_counter() - t0, "cpu": time.process_time() - c0, "
 """
 
 
+_TISSUE = """
+import json, sys, time
+import robots
+from planner import plan_coverage, roi_sphere
+from planner.coverage.roi import roi_visible_from_above
+from sim.phantoms import sphere_phantom, tissue_phantom
+cell = robots.default_cell()
+ph = sphere_phantom(0.05, subdivisions=3)
+plan_coverage(ph.mesh, cell=cell, roi=roi_sphere(ph.mesh, ph.sphere[0] + [0, 0, 0.05], 0.012))  # warm-up
+tp = tissue_phantom(0, site=cell.object_site)
+t0, c0 = time.perf_counter(), time.process_time()
+plan = plan_coverage(tp.mesh, cell=cell, roi=roi_visible_from_above(tp.mesh))
+json.dump({"wall": time.perf_counter() - t0, "cpu": time.process_time() - c0, "planned": len(plan.order),
+           "cycle": plan.cycle_time, "valid": bool(plan.valid),
+           "stages": {k: v for k, v in plan.stage_times.items() if k.endswith("_cpu_s")}}, sys.stdout)
+"""
+
+
+def _run_at(script: str, rev: str | None) -> dict:
+    """The JSON printed by ``script`` run in a fresh interpreter on this tree (``rev`` None) or on the library at
+    git revision ``rev`` of this repository (exported to a temporary folder)."""
+    import json
+    import subprocess
+    import tempfile
+
+    root = os.path.dirname(_here)
+    with tempfile.TemporaryDirectory() as tmp:
+        if rev is not None:
+            tar = subprocess.run(["git", "-C", root, "archive", rev], check=True, capture_output=True).stdout
+            subprocess.run(["tar", "-x", "-C", tmp], input=tar, check=True)
+        src = root if rev is None else tmp
+        out = subprocess.run([sys.executable, "-c", script], cwd=src, env={**os.environ, "PYTHONPATH": src},
+                             check=True, capture_output=True, text=True).stdout
+    return json.loads(out)
+
+
+def compare_tissue(rev: str) -> None:
+    """The demo's tissue phantom, whole visible surface, 6D: ours against the library at ``rev``."""
+    ours, base = _run_at(_TISSUE, None), _run_at(_TISSUE, rev)
+    print("tissue phantom (slivers up to 78 mm), whole visible surface, 6D:")
+    for name, d in (("ours", ours), (f"at {rev}", base)):
+        st = ", ".join(f"{k[:-6]} {v:.2f}" for k, v in d["stages"].items() if k != "total_cpu_s")
+        print(f"{'':>18s}  {name:>12s}: {d['wall']:7.2f} s wall, {d['cpu']:7.2f} s CPU, {d['planned']} planned, "
+              f"cycle {d['cycle']:.1f} s, valid {d['valid']}; CPU by stage (s): {st}")
+    print(f"{'':>18s}  ratio (at {rev} / ours): CPU {base['cpu'] / ours['cpu']:.2f}x, validation "
+          f"{base['stages']['validate_cpu_s'] / ours['stages']['validate_cpu_s']:.1f}x; same patches planned "
+          f"{base['planned'] == ours['planned']}")
+
+
 def plan_at_revision(rev):
     """(wall s, CPU s, planned patches, cycle s, order) of the 60 deg cap planned by the library at git revision
     ``rev`` of this repository (exported to a temporary folder, run in a fresh interpreter after the same warm-up)."""
@@ -243,7 +295,12 @@ def main():
     ap.add_argument("--cap60", action="store_true", help="only the 60 deg cap: end to end vs baseline, overlap")
     ap.add_argument("--before", metavar="REV", help="also plan the 60 deg cap with the library at this git revision "
                     "(before / after per patch)")
+    ap.add_argument("--tissue-before", metavar="REV", help="only the demo's tissue phantom, planned by ours and by "
+                    "the library at this git revision")
     args = ap.parse_args()
+    if args.tissue_before:
+        compare_tissue(args.tissue_before)
+        return
     print(f"load average {', '.join(f'{x:.2f}' for x in os.getloadavg())} on {os.cpu_count()} CPUs "
           "(wall timings under load are pessimistic; CPU time is printed beside them)")
     cell = robots.default_cell()

@@ -39,14 +39,7 @@ class JointTrajectory:
     _derivs: dict[int, np.ndarray] = field(init=False, repr=False, compare=False)
 
     def __post_init__(self):
-        x = np.ascontiguousarray(self.breakpoints, dtype=np.float64)
-        c = np.ascontiguousarray(self.coefficients, dtype=np.float64)
-        if x.ndim != 1 or x.size < 2 or not np.all(np.isfinite(x)) or np.any(np.diff(x) <= 0):
-            raise bad_input(PlanInputError, "JointTrajectory.breakpoints", x.shape if x.ndim != 1 else x[:5],
-                            "need at least two strictly increasing finite times (s)")
-        if c.ndim != 3 or c.shape[1] != x.size - 1 or not np.all(np.isfinite(c)):
-            raise bad_input(PlanInputError, "JointTrajectory.coefficients.shape", c.shape,
-                            f"expected (order+1, {x.size - 1}, dof) finite PPoly coefficients")
+        x, c = _checked(self.breakpoints, self.coefficients, "JointTrajectory")
         object.__setattr__(self, "breakpoints", x)
         object.__setattr__(self, "coefficients", c)
         object.__setattr__(self, "_derivs", {0: c})
@@ -89,7 +82,28 @@ class JointTrajectory:
         if not isinstance(d, dict) or d.get("kind") != "ppoly":
             raise bad_input(PlanInputError, "trajectory.kind", d.get("kind") if isinstance(d, dict) else d,
                             "expected a trajectory written by JointTrajectory.to_dict (kind 'ppoly')")
-        return cls(np.asarray(d["breakpoints"], float), np.asarray(d["coefficients"], float))
+        return cls(*_checked(d["breakpoints"], d["coefficients"], "trajectory"))
+
+
+def _checked(breakpoints: ArrayLike, coefficients: ArrayLike, name: str) -> tuple[np.ndarray, np.ndarray]:
+    """(breakpoints, coefficients) as contiguous float arrays, or a PlanInputError naming ``name``.breakpoints or
+    ``name``.coefficients (``name``: "trajectory" in a plan file)."""
+    try:
+        x = np.ascontiguousarray(breakpoints, dtype=np.float64)
+    except (TypeError, ValueError):
+        raise bad_input(PlanInputError, f"{name}.breakpoints", repr(breakpoints)[:60], "give a list of times (s)") from None
+    try:
+        c = np.ascontiguousarray(coefficients, dtype=np.float64)
+    except (TypeError, ValueError):
+        raise bad_input(PlanInputError, f"{name}.coefficients", repr(coefficients)[:60],
+                        "give (order+1, pieces, dof) nested lists of numbers") from None
+    if x.ndim != 1 or x.size < 2 or not np.all(np.isfinite(x)) or np.any(np.diff(x) <= 0):
+        raise bad_input(PlanInputError, f"{name}.breakpoints", x.shape if x.ndim != 1 else x[:5],
+                        "need at least two strictly increasing finite times (s)")
+    if c.ndim != 3 or c.shape[1] != x.size - 1 or not np.all(np.isfinite(c)):
+        raise bad_input(PlanInputError, f"{name}.coefficients.shape", c.shape,
+                        f"expected (order+1, {x.size - 1}, dof) finite PPoly coefficients")
+    return x, c
 
 
 def derivative_coefficients(c: np.ndarray, nu: int) -> np.ndarray:

@@ -145,7 +145,7 @@ from planner import plan_coverage, roi_sphere
 from planner.coverage.roi import roi_visible_from_above
 from sim.phantoms import sphere_phantom, tissue_phantom
 cell = robots.default_cell()
-ph = sphere_phantom(0.05, subdivisions=3)
+ph = sphere_phantom(0.05, subdivisions=5)
 plan_coverage(ph.mesh, cell=cell, roi=roi_sphere(ph.mesh, ph.sphere[0] + [0, 0, 0.05], 0.012))  # warm-up
 tp = tissue_phantom(0, site=cell.object_site)
 t0, c0 = time.perf_counter(), time.process_time()

@@ -92,6 +92,33 @@ def _sample_times(duration: float, dt: float) -> np.ndarray:
     return t
 
 
+@njit(cache=True)
+def _piece_value(c, i, s, acc):  # pragma: no cover - compiled
+    """acc[j] = piece i of the PPoly coefficients c (highest power first) at local time s: the power sum from the
+    lowest power up, as the trajectory's compiled evaluation does it (bit for bit)."""
+    k = c.shape[0]
+    for j in range(acc.shape[0]):
+        acc[j] = 0.0
+    z = 1.0
+    for kp in range(k):
+        for j in range(acc.shape[0]):
+            acc[j] = acc[j] + c[k - kp - 1, i, j] * z
+        if kp < k - 1:
+            z *= s
+
+
+@njit(cache=True)
+def _max_ratio(acc, lim, cur):  # pragma: no cover - compiled
+    """max(cur, max_j |acc[j]| / lim[j]), NaN once any ratio (or cur) is NaN."""
+    for j in range(acc.shape[0]):
+        r = abs(acc[j]) / lim[j]
+        if r != r or cur != cur:
+            cur = np.nan
+        elif r > cur:
+            cur = r
+    return cur
+
+
 @njit(cache=True, error_model="numpy")
 def _dense_kernel(x, c0, c1, c2, t, lo, hi, v, a, Q, V, moving):  # pragma: no cover - compiled
     """One pass over the sample times t: Q, V = positions and velocities (the trajectory's compiled evaluation
@@ -99,7 +126,6 @@ def _dense_kernel(x, c0, c1, c2, t, lo, hi, v, a, Q, V, moving):  # pragma: no c
     outside [lo, hi], the first of them or -1, max |V| / v, max |A| / a), NaN when a ratio is NaN."""
     n = x.shape[0] - 1
     dof = c0.shape[2]
-    k0, k1, k2 = c0.shape[0], c1.shape[0], c2.shape[0]
     acc = np.empty(dof)
     i = 0
     n_bad, first_bad = 0, -1
@@ -108,15 +134,8 @@ def _dense_kernel(x, c0, c1, c2, t, lo, hi, v, a, Q, V, moving):  # pragma: no c
         tv = min(max(t[m], x[0]), x[n])
         i = interval_of(x, tv, i)
         s = tv - x[i]
+        _piece_value(c0, i, s, acc)
         out = False
-        for j in range(dof):
-            acc[j] = 0.0
-        z = 1.0
-        for kp in range(k0):
-            for j in range(dof):
-                acc[j] = acc[j] + c0[k0 - kp - 1, i, j] * z
-            if kp < k0 - 1:
-                z *= s
         for j in range(dof):
             Q[m, j] = acc[j]
             if acc[j] < lo[j] or acc[j] > hi[j]:
@@ -125,40 +144,16 @@ def _dense_kernel(x, c0, c1, c2, t, lo, hi, v, a, Q, V, moving):  # pragma: no c
             if n_bad == 0:
                 first_bad = m
             n_bad += 1
-        for j in range(dof):
-            acc[j] = 0.0
-        z = 1.0
-        for kp in range(k1):
-            for j in range(dof):
-                acc[j] = acc[j] + c1[k1 - kp - 1, i, j] * z
-            if kp < k1 - 1:
-                z *= s
+        _piece_value(c1, i, s, acc)
         mv = False
         for j in range(dof):
             V[m, j] = acc[j]
-            w = abs(acc[j])
-            if w > 1e-12:
+            if abs(acc[j]) > 1e-12:
                 mv = True
-            r = w / v[j]
-            if r != r or vr != vr:
-                vr = np.nan
-            elif r > vr:
-                vr = r
         moving[m] = mv
-        for j in range(dof):
-            acc[j] = 0.0
-        z = 1.0
-        for kp in range(k2):
-            for j in range(dof):
-                acc[j] = acc[j] + c2[k2 - kp - 1, i, j] * z
-            if kp < k2 - 1:
-                z *= s
-        for j in range(dof):
-            r = abs(acc[j]) / a[j]
-            if r != r or ar != ar:
-                ar = np.nan
-            elif r > ar:
-                ar = r
+        vr = _max_ratio(acc, v, vr)
+        _piece_value(c2, i, s, acc)
+        ar = _max_ratio(acc, a, ar)
     return n_bad, first_bad, vr, ar
 
 

@@ -836,8 +836,8 @@ class CollisionWorld:
         if obj is None:
             return float("inf")
         self._place(np.asarray(q, float))
-        # exact distances in order of a cheap lower bound (nearest vertex minus the longest edge and the shape's
-        # bounding radius); stop once the bound exceeds the best distance found
+        # exact distances in order of a cheap lower bound (nearest covering point minus the cover radius and the
+        # shape's bounding radius); stop once the bound exceeds the best distance found
         c = self._centres
         d_v, _ = obj.tree.query(c)
         lb = np.maximum(d_v - obj.cover.radius - self._radii, 0.0)

@@ -3,8 +3,9 @@
 Limits: joint velocity ``speed_scale * v_max`` and acceleration ``speed_scale**2 * a_max``
 (a speed scale slows the motion down uniformly in time, so accelerations scale with its square),
 optionally a Cartesian speed limit (m/s) on the probe point (the OCT frame origin) wherever the probe
-is near the tissue (``near``; plan_coverage: nearest object-mesh vertex within ``near_tissue`` = 30 mm),
-imposed on the grid intervals that touch the near zone (:func:`near_grid`).
+is near the tissue (``near``; plan_coverage: the nearest point covering the mesh within ``near_tissue`` = 30 mm
+plus the cover radius, <= 2 mm), imposed on the grid intervals that touch the near zone (:func:`near_grid`),
+with a grid point inserted where the path enters or leaves the zone (:func:`zone_edges`).
 
 TOPP-RA (:mod:`planner.motion.reachability`, compiled; toppra itself where a stage problem is infeasible)
 solves on a grid of path points; we then interpolate the grid (t_i, q(s_i)) with a cubic

@@ -19,6 +19,9 @@ Baselines measured in the same run:
 
 * before / after (``--before REV``): the same 60 deg cap planned by the library at a git revision of this
   repository, in a fresh interpreter after the same warm-up: time per planned patch, CPU and wall.
+* near tests (in ``--cap60``): the k-d tree queries of the 60 deg cap plan's near-object and near-tissue tests,
+  recorded and replayed on the covering points' tree (leaf size ``COVER_LEAF``) and on scipy's default (16),
+  call by call, alternately, best of 3 each, the same answers;
 * long mesh edges (``--tissue-before REV``): the demo's tissue phantom (120 x 100 mm, 98,640 faces, slivers up
   to 78 mm long on its underside and walls), its whole visible surface planned in 6D by ours and by the
   library at REV, in fresh interpreters: CPU by stage, the same plan or not.
@@ -187,6 +190,46 @@ def compare_tissue(rev: str) -> None:
           f"{base['planned'] == ours['planned']}")
 
 
+def compare_near_tests(mesh, cell, roi, name):
+    """The cap plan's near tests (every ``_cover_within`` call) replayed on trees of leaf size COVER_LEAF and 16."""
+    from scipy.spatial import cKDTree
+
+    from planner.motion import collision
+
+    calls = []
+    original = collision.CollisionWorld._cover_within
+
+    def record(world, P, limit):
+        calls.append((world, P.copy(), np.asarray(limit).copy()))
+        return original(world, P, limit)
+
+    collision.CollisionWorld._cover_within = record
+    try:
+        plan_coverage(mesh, cell=cell, roi=roi)
+    finally:
+        collision.CollisionWorld._cover_within = original
+    world = calls[-1][0]
+    points = world._obj.cover.points
+    leaves = (collision.COVER_LEAF, 16)
+    trees = {leaf: cKDTree(points, leafsize=leaf) for leaf in leaves}
+    times = {leaf: 0.0 for leaf in leaves}
+    answers: dict = {leaf: [] for leaf in leaves}
+    for k, (_, P, limit) in enumerate(calls):  # call by call, alternating which tree goes first (the machine's
+        for leaf in (leaves if k % 2 else leaves[::-1]):  # speed drifts over seconds)
+            world._obj.tree = trees[leaf]
+            best = np.inf
+            for _ in range(3):
+                c0 = time.process_time()
+                out = original(world, P, limit)
+                best = min(best, time.process_time() - c0)
+            times[leaf] += best
+            answers[leaf].append(out)
+    same = all(np.array_equal(a, b) for a, b in zip(answers[collision.COVER_LEAF], answers[16]))
+    print(f"{name}, near tests: {len(calls)} calls, {sum(len(P) for _, P, _ in calls)} points; leaf "
+          f"{collision.COVER_LEAF}: {times[collision.COVER_LEAF]:.3f} s CPU, leaf 16 (scipy's default): "
+          f"{times[16]:.3f} s -> {times[16] / times[collision.COVER_LEAF]:.2f}x; same answers {same}")
+
+
 def plan_at_revision(rev):
     """(wall s, CPU s, planned patches, cycle s, order) of the 60 deg cap planned by the library at git revision
     ``rev`` of this repository (exported to a temporary folder, run in a fresh interpreter after the same warm-up)."""
@@ -311,6 +354,7 @@ def main():
     cap60 = roi_sphere(ph.mesh, top, 2 * R * np.sin(np.deg2rad(60) / 2))
     compare_kinematics(ph.mesh, cell, cap60, "sphere cap 60 deg", args.before)
     compare_overlap(ph.mesh, cell, cap60, "sphere cap 60 deg")
+    compare_near_tests(ph.mesh, cell, cap60, "sphere cap 60 deg")
     if args.cap60:
         return
 

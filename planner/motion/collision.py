@@ -136,6 +136,10 @@ COMPACT_FRACTION = 0.05
 #: this; COVER_POINTS: about how many points a large coarse mesh may get (its spacing grows instead)
 COVER_SPACING = 0.002
 COVER_POINTS = 400_000
+#: Leaf size of the covering points' k-d tree: the queries come from points along paths near a surface, for which
+#: 64 answers the near tests of the 60 deg sphere-cap plan 1.17x faster than scipy's default 16 (replayed call by
+#: call, ``benchmarks/plan.py --cap60``)
+COVER_LEAF = 64
 
 #: How far (m) the object mesh may reach below the table top (meshing noise) before it is refused.
 TABLE_TOLERANCE = 0.001
@@ -283,7 +287,8 @@ def _object_index(mesh, table_z: float | None, body: fcl.CollisionObject | None 
         body = fcl.CollisionObject(mesh_bvh(v, f), fcl.Transform())
     spacing = max(COVER_SPACING, float(np.sqrt(4.0 * float(mesh.area) / COVER_POINTS)))
     cov = surface_cover(v, f, spacing)
-    return _ObjectIndex(body, 0.5 * (lo + hi), 0.5 * float(np.linalg.norm(hi - lo)), cKDTree(cov.points), cov, v, f)
+    tree = cKDTree(cov.points, leafsize=COVER_LEAF)
+    return _ObjectIndex(body, 0.5 * (lo + hi), 0.5 * float(np.linalg.norm(hi - lo)), tree, cov, v, f)
 
 
 class CollisionWorld:

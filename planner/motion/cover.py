@@ -103,7 +103,9 @@ def surface_cover(vertices: np.ndarray, faces: np.ndarray, spacing: float) -> Su
         raise ValueError(f"spacing must be a finite distance > 0 m, got {spacing!r}")
     tri = v[f]
     edges = np.linalg.norm(tri[:, [1, 2, 0]] - tri, axis=2)  # (m, 3)
-    inradius = np.linalg.norm(np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]), axis=1) / edges.sum(axis=1)
+    twice_area = np.linalg.norm(np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]), axis=1)
+    perimeter = edges.sum(axis=1)
+    inradius = np.divide(twice_area, perimeter, out=np.zeros(len(f)), where=perimeter > 0)  # a point face: 0
     gap = np.max(edges / np.ceil(np.maximum(edges, 1e-300) / spacing), axis=1)  # longest piece of an edge
     radius_f = np.minimum(edges.max(axis=1), inradius + gap / 2)  # covered by the vertices, or by edge points
     wide = radius_f > spacing

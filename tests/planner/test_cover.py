@@ -68,6 +68,17 @@ def test_faces_of_lists_each_points_faces():
     assert set(both) == set(cov.faces_of([0])) | set(cov.faces_of([extra[0]]))
 
 
+def test_degenerate_faces_keep_a_finite_radius():
+    """A face whose corners coincide and a zero-area sliver along a 40 mm edge: the radius stays finite and covers
+    the sliver's edge."""
+    v = np.array([[0, 0, 0], [0, 0, 0], [0, 0, 0], [0.04, 0, 0], [0.02, 0, 0]], float)
+    cov = surface_cover(v, np.array([[0, 1, 2], [0, 3, 4]]), 0.002)
+    assert np.isfinite(cov.radius) and cov.radius <= 0.002
+    x = np.column_stack([np.linspace(0, 0.04, 401), np.zeros(401), np.zeros(401)])
+    d = np.linalg.norm(x[:, None] - cov.points[None], axis=2).min(axis=1)
+    assert d.max() <= cov.radius + 1e-12
+
+
 def test_a_bad_spacing_is_refused():
     mesh = trimesh.creation.box((0.01, 0.01, 0.01))
     for bad in (0.0, -0.001, float("nan")):

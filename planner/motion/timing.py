@@ -39,6 +39,9 @@ if TYPE_CHECKING:
 CHECK_DT = 0.001
 #: bisections locating where a timed segment enters or leaves the near-tissue zone between two check samples
 EDGE_BISECTIONS = 24
+#: a zone edge closer than this fraction of the grid spacing to a grid point adds no grid point (that one bounds
+#: the speed there; a near-duplicate grid time would make the interpolating spline ill-conditioned)
+EDGE_MIN_GAP = 0.01
 HEADROOM = 1.001
 #: Default probe speed limit near tissue (m/s) and the distance (m) from the mesh within which it applies:
 #: the OCT origin moves at most 50 mm/s within 30 mm of the tissue (surgical-robot practice).
@@ -274,7 +277,9 @@ def time_path(waypoints: ArrayLike, lim: Limits, jac: ProbeKinematics | None = N
     n_grid = int(min(400, 60 + 20 * (len(W) - 1)))
     grid = np.linspace(0.0, 1.0, n_grid)
     if lim.cartesian_speed is not None and jac is not None and near is not None:
-        grid = np.union1d(grid, zone_edges(lambda u: near(path(u)), grid))
+        edges = zone_edges(lambda u: near(path(u)), grid)
+        gap = np.abs(edges * (n_grid - 1) - np.round(edges * (n_grid - 1)))  # to the nearest grid point, in spacings
+        grid = np.union1d(grid, edges[gap > EDGE_MIN_GAP])
     dqs = path(grid, 1)
     if lim.cartesian_speed is not None and jac is not None:
         qs = path(grid)

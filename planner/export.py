@@ -102,17 +102,15 @@ def _via_times(traj, ta: float, tb: float, tol: float, n_check: int = 16, depth:
             + _via_times(traj, tm, tb, tol, n_check, depth + 1))
 
 
-def segment_peak_speeds(robot: Robot, traj: JointTrajectory, ta: float, tb: float, H_tcp_flange: np.ndarray, n: int = 33,
-                        kin: ProbeKinematics | None = None) -> tuple[float, float]:
+def segment_peak_speeds(kin: ProbeKinematics, traj: JointTrajectory, ta: float, tb: float, n: int = 33
+                        ) -> tuple[float, float]:
     """Peak TCP speed (m/s) and tool angular speed (rad/s) of ``traj`` on [ta, tb], sampled at ``n`` times.
 
-    Speeds come from the kinematics of the flange (exact at each sample, batched), with the TCP at
-    ``H_tcp_flange`` (e.g. H_og); ``kin``: that TCP's :class:`ProbeKinematics`, when the caller has it. The
-    sampled peak never exceeds the true peak.
+    ``kin``: the :class:`ProbeKinematics` of the robot with the TCP (e.g. H_og) as its point; speeds exact at
+    each sample (batched forward kinematics). The sampled peak never exceeds the true peak.
     """
     ts = np.linspace(ta, tb, n)
     Q, dQ = traj(ts), traj(ts, 1)
-    kin = kin or ProbeKinematics(robot, H_tcp_flange)
     return float(np.max(kin.speeds(Q, dQ))), float(np.max(kin.angular_speeds(Q, dQ)))
 
 
@@ -123,7 +121,7 @@ def _check_passage(traj, t: float, q, what: str) -> None:
                         "the trajectory must pass through every scan pose, approach point and home at its time; re-plan")
 
 
-def _move_to(out: list, plan, robot, kin: ProbeKinematics, ta: float, tb: float, end: tuple, vias: bool,
+def _move_to(out: list, plan, kin: ProbeKinematics, ta: float, tb: float, end: tuple, vias: bool,
              tolerance: float) -> None:
     """Append the (via points and the) end point ``end`` = (kind, patch id, scan index, q) of the motion
     on [ta, tb], each with the planned peak speeds of the segment ending there (``kin``: the TCP's)."""
@@ -132,9 +130,9 @@ def _move_to(out: list, plan, robot, kin: ProbeKinematics, ta: float, tb: float,
     inner = _via_times(traj, ta, tb, tolerance) if vias else []
     edges = [ta] + inner + [tb]
     for j, tv in enumerate(inner):
-        v, w = segment_peak_speeds(robot, traj, edges[j], edges[j + 1], kin.H_og, kin=kin)
+        v, w = segment_peak_speeds(kin, traj, edges[j], edges[j + 1])
         out.append(Waypoint(len(out), float(tv), "via", int(pid), k, traj(tv), v, w))
-    v, w = segment_peak_speeds(robot, traj, edges[-2], edges[-1], kin.H_og, kin=kin) if tb > ta else (0.0, 0.0)
+    v, w = segment_peak_speeds(kin, traj, edges[-2], edges[-1]) if tb > ta else (0.0, 0.0)
     _check_passage(traj, tb, q, f"{kind} {k} (patch {pid})")
     out.append(Waypoint(len(out), float(tb), kind, int(pid), k, np.asarray(q, float).copy(), v, w))
 
@@ -149,14 +147,14 @@ def _approach_waypoints(plan: CoveragePlan, robot, H_tcp, tolerance: float) -> l
     t_prev = 0.0
     for k, pid in enumerate(plan.order):
         q_scan = np.asarray(plan.patch(pid).q, float)
-        _move_to(out, plan, robot, kin, t_prev, float(ap.arrive[k]), ("approach", pid, k, ap.q[k]), True, tolerance)
-        _move_to(out, plan, robot, kin, float(ap.arrive[k]), float(times[k]), ("scan", pid, k, q_scan), False,
+        _move_to(out, plan, kin, t_prev, float(ap.arrive[k]), ("approach", pid, k, ap.q[k]), True, tolerance)
+        _move_to(out, plan, kin, float(ap.arrive[k]), float(times[k]), ("scan", pid, k, q_scan), False,
                  tolerance)
-        _move_to(out, plan, robot, kin, float(times[k] + plan.dwell), float(ap.leave[k]),
+        _move_to(out, plan, kin, float(times[k] + plan.dwell), float(ap.leave[k]),
                  ("retract", pid, k, ap.q[k]), False, tolerance)
         t_prev = float(ap.leave[k])
     n = len(plan.order) - 1
-    _move_to(out, plan, robot, kin, t_prev, traj.duration, ("home", plan.order[-1], n, ap.home), True, tolerance)
+    _move_to(out, plan, kin, t_prev, traj.duration, ("home", plan.order[-1], n, ap.home), True, tolerance)
     return out
 
 

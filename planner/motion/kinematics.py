@@ -169,8 +169,7 @@ class ProbeKinematics:
         pj, Hf = self._tables.frame_joint["flange"]
         if pj < 0:
             raise bad_input(PlanInputError, "robot flange frame", robot.flange_frame, "no joint moves it: not an arm")
-        self.H_og = np.asarray(H_og, float).copy()
-        self._joint, self._H = pj, Hf @ self.H_og
+        self._joint, self._H = pj, Hf @ np.asarray(H_og, float)
         up, j = set(), pj
         while j >= 0:
             up.add(j)

@@ -287,7 +287,7 @@ def _speed_violations(plan, prog: RapidProgram, robot, resolved: dict, H_og) -> 
         q_end = prog.jointtargets[m.target] if m.instr == "MOVEABSJ" else resolved[m.target]
         t_end = time_of_passage(traj, q_end, prev_t)
         if m.speed in prog.speeds and t_end - prev_t > 1e-9:
-            v_plan, w_plan = segment_peak_speeds(robot, traj, prev_t, t_end, H_og, n=129, kin=kin)
+            v_plan, w_plan = segment_peak_speeds(kin, traj, prev_t, t_end, n=129)
             v_prog, w_prog = prog.speeds[m.speed]
             # the writer's smallest speeds are 0.001 mm/s and 0.001 deg/s: a slower planned peak is written as those
             if v_prog > max(v_plan * (1 + SPEED_RTOL), 1e-6) + 1e-9 or \

@@ -43,7 +43,7 @@ from robots.typing import ArrayLike
 from ..errors import PlanInputError, bad_input
 from .cover import SurfaceCover, surface_cover
 from .kinematics import frame_poses, joint_tables
-from .obb import centres_within, half_extents, pairs_close, point_distance, separated
+from .obb import centres_within, half_extents, pairs_close, point_distance
 
 if TYPE_CHECKING:
     import trimesh
@@ -495,13 +495,6 @@ class CollisionWorld:
             out.T[cand.T] = self._cover_within(np.swapaxes(C, 0, 1)[cand.T], radii + obj.cover.radius)
         return out
 
-    def _boxes_apart(self, H, pairs) -> np.ndarray:
-        """(M,) True where the boxes holding the swept shapes of self pair ``pairs[m]`` are disjoint, with the shapes
-        at poses H (M, K, 4, 4): FCL cannot find these pairs in contact (planner.motion.obb)."""
-        i, k = self._pp_i[pairs], self._pp_k[pairs]
-        m = np.arange(len(pairs))
-        return separated(H[m, i], self._half_swept[i], H[m, k], self._half_swept[k])
-
     def _hit(self, a, b) -> bool:
         res = fcl.CollisionResult()
         return fcl.collide(a, b, self._req, res) > 0
@@ -535,9 +528,8 @@ class CollisionWorld:
                     if first_only:
                         return out
         if len(self._pp_i):
-            d = np.linalg.norm(c[self._pp_i] - c[self._pp_k], axis=1)
-            near = np.flatnonzero(d <= self._radii[self._pp_i] + self._radii[self._pp_k] + 2 * res)
-            for p in near[~self._boxes_apart(np.broadcast_to(self._H, (len(near), *self._H.shape)), near)]:
+            close = pairs_close(self._H[None], self._pp_i, self._pp_k, self._radii, self._half_swept, 2 * res)[0]
+            for p in np.flatnonzero(close):
                 i, k = self._pairs_self[p]
                 if self._hit(self._sync(i, "swept"), self._sync(k, "swept")):
                     out.append((self.moving[i].name, self.moving[k].name))
@@ -610,8 +602,6 @@ class CollisionWorld:
         """
         qa = np.asarray(qa, float)
         qb = np.asarray(qb, float)
-        if not self.is_valid(qa):
-            return False, qa
         dq = qb - qa
         total = SWEEP_SAFETY * float(self.reach_radii(qa[None])[0] @ np.abs(dq))
         n = int(min(200000, max(2, np.ceil(total / (FINE * self.resolution)) + 1)))

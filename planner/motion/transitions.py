@@ -268,10 +268,10 @@ def plan_transition(world: CollisionWorld, qa: ArrayLike, qb: ArrayLike, max_che
     qa = np.asarray(qa, float)
     qb = np.asarray(qb, float)
     t0 = time.perf_counter()
-    for name, q in (("start", qa), ("goal", qb)):
-        if not world.is_valid(q):
-            return Transition(np.array([qa, qb]), "straight", False, time.perf_counter() - t0,
-                              f"the {name} configuration is in collision or outside the joint limits")
+    bad = world.configs_free(np.array([qa, qb]))  # both ends in one batched check
+    if bad >= 0:
+        return Transition(np.array([qa, qb]), "straight", False, time.perf_counter() - t0,
+                          f"the {('start', 'goal')[bad]} configuration is in collision or outside the joint limits")
     ok, _ = world.segment_free(qa, qb)
     if ok:
         return Transition(np.array([qa, qb]), "straight", True, time.perf_counter() - t0)

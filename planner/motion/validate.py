@@ -262,7 +262,9 @@ def motion_free(traj: JointTrajectory, world: CollisionWorld, dt: float = 0.001)
     if np.any((Q < np.asarray(world.robot.q_min) - 1e-9) | (Q > np.asarray(world.robot.q_max) + 1e-9)):
         return False
     moving = np.any(np.abs(traj(t, 1)) > 1e-12, axis=1)
-    return _certify_motions(traj, world, t, moving)[1] is None and not world.in_collision(Q[0])
+    if _certify_motions(traj, world, t, moving)[1] is not None:
+        return False
+    return bool(moving[:2].any()) or not world.in_collision(Q[0])  # a motion from t[0] on has certified Q[0]
 
 
 def _clearances(world, t, Q, moving, scan_times, scan_q, dwell: float, n_clearance: int, extra_rest):

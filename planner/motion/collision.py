@@ -43,7 +43,7 @@ from robots.typing import ArrayLike
 from ..errors import PlanInputError, bad_input
 from .cover import SurfaceCover, surface_cover
 from .kinematics import frame_poses, joint_tables
-from .obb import centres_within, half_extents, pairs_close, point_distance
+from .obb import axis_reach, centres_within, half_extents, pairs_close, point_distance
 
 if TYPE_CHECKING:
     import trimesh
@@ -615,12 +615,7 @@ class CollisionWorld:
 
     def _radii_batch(self, oMi, H) -> np.ndarray:
         """r_j (N, n) as :meth:`reach_radii`, from batched joint placements and shape poses."""
-        origins = oMi[:, :, :3, 3]
-        axes = np.einsum("njab,jb->nja", oMi[:, :, :3, :3], self._joints.axes)
-        v = H[:, :, None, :3, 3] - origins[:, None, :, :]                    # (N, shapes, joints, 3)
-        along = np.einsum("nsjk,njk->nsj", v, axes)
-        dist = np.sqrt(np.maximum(np.einsum("nsjk,nsjk->nsj", v, v) - along ** 2, 0.0)) + self._radii[None, :, None]
-        return np.max(np.where(self._moved_by[None], dist, 0.0), axis=1) + 2 * self.resolution
+        return axis_reach(oMi, H, self._joints.axes, self._radii, self._moved_by, 2 * self.resolution)
 
     def shape_poses(self, Q: ArrayLike) -> np.ndarray:
         """(N, K, 4, 4) poses in RW of the moving shapes (``moving`` order) at the configurations ``Q`` (N, n)
@@ -716,7 +711,8 @@ class CollisionWorld:
         """
         u = np.linspace(u0, u1, max(2, int(n)))
         Q = fn(u)
-        ci = np.unique(np.append(np.arange(0, len(u), window), len(u) - 1))
+        ci = np.arange(0, len(u), window)
+        ci = ci if ci[-1] == len(u) - 1 else np.append(ci, len(u) - 1)
         Rc = self.reach_radii(Q[ci])
         step_win = np.minimum(np.searchsorted(ci, np.arange(len(u) - 1), side="right") - 1, len(ci) - 2)
         r_step = np.maximum(Rc[step_win], Rc[step_win + 1])
@@ -737,8 +733,8 @@ class CollisionWorld:
             b = SWEEP_SAFETY * np.einsum("ij,ij->i", np.abs(np.diff(Q, axis=0)), r_step[rep])
         cum = np.concatenate([[0.0], np.cumsum(b)])
         level = np.floor(cum / ((1 - FINE) * self.resolution))
-        idx = np.flatnonzero(np.diff(level) > 0) + 1
-        idx = np.unique(np.concatenate([[0], idx, [len(Q) - 1]]))
+        idx = np.flatnonzero(np.diff(level) > 0) + 1  # increasing, in 1 .. len(Q) - 1
+        idx = np.concatenate([[0], idx] if idx.size and idx[-1] == len(Q) - 1 else [[0], idx, [len(Q) - 1]])
         self.last_checks = len(idx)
         k = self.configs_free(Q[idx])
         if k >= 0:

@@ -125,3 +125,30 @@ def centres_within(C: np.ndarray, centre: np.ndarray, bound: np.ndarray) -> np.n
             dz = C[n, k, 2] - centre[2]
             out[n, k] = np.sqrt(dx * dx + dy * dy + dz * dz) <= bound[k]
     return out
+
+
+@njit(cache=True)
+def axis_reach(oMi: np.ndarray, H: np.ndarray, axes: np.ndarray, radii: np.ndarray, moved_by: np.ndarray,
+               pad: float) -> np.ndarray:  # pragma: no cover - compiled
+    """(N, n) r_j (m): the largest distance from joint j's axis to a point of a shape it moves (the shape's centre's
+    distance to the axis line plus its bounding radius), plus ``pad``; ``pad`` alone where it moves none. oMi (N, n,
+    4, 4) joint poses and H (N, K, 4, 4) shape poses in RW, axes (n, 3) each joint's axis in its own frame, radii
+    (K,), moved_by (K, n) bool."""
+    N, nj, K = oMi.shape[0], oMi.shape[1], H.shape[1]
+    out = np.empty((N, nj))
+    for n in range(N):
+        for j in range(nj):
+            J = oMi[n, j]
+            ax = J[0, 0] * axes[j, 0] + J[0, 1] * axes[j, 1] + J[0, 2] * axes[j, 2]
+            ay = J[1, 0] * axes[j, 0] + J[1, 1] * axes[j, 1] + J[1, 2] * axes[j, 2]
+            az = J[2, 0] * axes[j, 0] + J[2, 1] * axes[j, 1] + J[2, 2] * axes[j, 2]
+            best = 0.0
+            for k in range(K):
+                if not moved_by[k, j]:
+                    continue
+                vx, vy, vz = H[n, k, 0, 3] - J[0, 3], H[n, k, 1, 3] - J[1, 3], H[n, k, 2, 3] - J[2, 3]
+                along = vx * ax + vy * ay + vz * az
+                d = np.sqrt(max(vx * vx + vy * vy + vz * vz - along * along, 0.0)) + radii[k]
+                best = max(best, d)
+            out[n, j] = best + pad
+    return out

@@ -213,3 +213,32 @@ def test_centres_within_equals_the_numpy_expression():
         assert np.array_equal(centres_within(C, centre, bound), ref)
         d = np.sqrt(np.sum((C - centre) ** 2, axis=-1))  # on the boundary exactly
         assert np.array_equal(centres_within(C, centre, d[0]), d <= d[0])
+
+
+def test_axis_reach_bounds_every_point_of_the_shapes_it_moves():
+    """axis_reach (compiled): r_j - pad is the largest distance from joint j's axis line to a point of the bounding
+    balls of the shapes j moves (reached by the ball point farthest from the axis), 0 where it moves none."""
+    from planner.motion.obb import axis_reach
+
+    rng = np.random.default_rng(12)
+    N, nj, K = 40, 4, 6
+    oMi = _poses(rng, N * nj, 0.3).reshape(N, nj, 4, 4)
+    H = _poses(rng, N * K, 0.3).reshape(N, K, 4, 4)
+    axes = np.eye(3)[rng.integers(0, 3, nj)]
+    radii = rng.uniform(0.01, 0.1, K)
+    moved_by = rng.random((K, nj)) < 0.6
+    moved_by[:, 3] = False  # a joint that moves nothing
+    got = axis_reach(oMi, H, axes, radii, moved_by, 0.002)
+    dirs = rng.normal(size=(2000, 3))
+    dirs /= np.linalg.norm(dirs, axis=1, keepdims=True)
+    for n in range(N):
+        for j in range(nj):
+            a = oMi[n, j, :3, :3] @ axes[j]
+            far = 0.0
+            for k in np.flatnonzero(moved_by[:, j]):
+                v = H[n, k, :3, 3] - oMi[n, j, :3, 3]
+                radial = v - (v @ a) * a
+                ball = H[n, k, :3, 3] + radii[k] * dirs  # sampled ball points, and the farthest one exactly
+                far = max(far, np.linalg.norm(np.cross(ball - oMi[n, j, :3, 3], a), axis=1).max(),
+                          np.linalg.norm(radial) + radii[k])
+            assert got[n, j] - 0.002 == pytest.approx(far, abs=1e-12)

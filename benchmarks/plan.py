@@ -19,9 +19,9 @@ Baselines measured in the same run:
 
 * before / after (``--before REV``): the same 60 deg cap planned by the library at a git revision of this
   repository, in a fresh interpreter after the same warm-up: time per planned patch, CPU and wall.
-* near tests (in ``--cap60``): the k-d tree queries of the 60 deg cap plan's near-object and near-tissue tests,
-  recorded and replayed on the covering points' tree (leaf size ``COVER_LEAF``) and on scipy's default (16),
-  call by call, alternately, best of 3 each, the same answers;
+* near tests (in ``--cap60``): the 60 deg cap plan's near-object and near-tissue tests, recorded and replayed on
+  fresh distance cells (ours) and by a baseline querying the k-d tree at every 16th point and bounding the others
+  (the planner's former method), whole sequences alternately, best of 3 each, the same answers;
 * long mesh edges (``--tissue-before REV``): the demo's tissue phantom (120 x 100 mm, 98,640 faces, slivers up
   to 78 mm long on its underside and walls), its whole visible surface planned in 6D by ours and by the
   library at REV, in fresh interpreters: CPU by stage, the same plan or not.
@@ -190,11 +190,28 @@ def compare_tissue(rev: str) -> None:
           f"{base['planned'] == ours['planned']}")
 
 
-def compare_near_tests(mesh, cell, roi, name):
-    """The cap plan's near tests (every ``_cover_within`` call) replayed on trees of leaf size COVER_LEAF and 16."""
-    from scipy.spatial import cKDTree
+def stride_within(tree, P, limit, stride=16):
+    """Baseline near test (the planner's former one): the k-d tree queried at every ``stride``-th point, the others
+    bounded from it (the distance is 1-Lipschitz), the undecided rest queried."""
+    ref = np.arange(len(P)) // stride * stride
+    d_ref = np.zeros(len(P))
+    d_ref[::stride] = tree.query(P[::stride])[0]
+    gap = np.linalg.norm(P - P[ref], axis=1)
+    d_ref = d_ref[ref]
+    near = d_ref + gap <= limit - 1e-12
+    open_ = ~near & (d_ref - gap <= limit + 1e-12)
+    if open_.any():
+        lim = limit[open_]
+        d, _ = tree.query(P[open_], distance_upper_bound=float(lim.max()) * (1 + 1e-9) + 1e-12)
+        near[open_] = d <= lim
+    return near
 
+
+def compare_near_tests(mesh, cell, roi, name):
+    """The cap plan's near tests (every ``_cover_within`` call, in order) replayed on fresh distance cells (ours)
+    and by the stride k-d tree baseline, whole sequences alternately, best of 3 each; the same answers."""
     from planner.motion import collision
+    from planner.motion.distance_cells import DistanceCells
 
     calls = []
     original = collision.CollisionWorld._cover_within
@@ -208,26 +225,22 @@ def compare_near_tests(mesh, cell, roi, name):
         plan_coverage(mesh, cell=cell, roi=roi)
     finally:
         collision.CollisionWorld._cover_within = original
-    world = calls[-1][0]
-    points = world._obj.cover.points
-    leaves = (collision.COVER_LEAF, 16)
-    trees = {leaf: cKDTree(points, leafsize=leaf) for leaf in leaves}
-    times = {leaf: 0.0 for leaf in leaves}
-    answers: dict = {leaf: [] for leaf in leaves}
-    for k, (_, P, limit) in enumerate(calls):  # call by call, alternating which tree goes first (the machine's
-        for leaf in (leaves if k % 2 else leaves[::-1]):  # speed drifts over seconds)
-            world._obj.tree = trees[leaf]
-            best = np.inf
-            for _ in range(3):
-                c0 = time.process_time()
-                out = original(world, P, limit)
-                best = min(best, time.process_time() - c0)
-            times[leaf] += best
-            answers[leaf].append(out)
-    same = all(np.array_equal(a, b) for a, b in zip(answers[collision.COVER_LEAF], answers[16]))
-    print(f"{name}, near tests: {len(calls)} calls, {sum(len(P) for _, P, _ in calls)} points; leaf "
-          f"{collision.COVER_LEAF}: {times[collision.COVER_LEAF]:.3f} s CPU, leaf 16 (scipy's default): "
-          f"{times[16]:.3f} s -> {times[16] / times[collision.COVER_LEAF]:.2f}x; same answers {same}")
+    tree = calls[-1][0]._obj.tree
+    times: dict = {"cells": np.inf, "stride": np.inf}
+    answers: dict = {}
+    cells = DistanceCells(tree)
+    for _ in range(3):
+        for how in times:
+            fresh = DistanceCells(tree)
+            c0 = time.process_time()
+            out = [fresh.within(P, limit) if how == "cells" else stride_within(tree, P, limit) for _, P, limit in calls]
+            times[how] = min(times[how], time.process_time() - c0)
+            answers[how] = out
+            cells = fresh if how == "cells" else cells
+    same = all(np.array_equal(a, b) for a, b in zip(answers["cells"], answers["stride"]))
+    print(f"{name}, near tests: {len(calls)} calls, {sum(len(P) for _, P, _ in calls)} points; distance cells "
+          f"{times['cells']:.3f} s CPU ({cells.filled} cells filled, {cells.queried} points queried), stride k-d tree "
+          f"baseline {times['stride']:.3f} s -> {times['stride'] / times['cells']:.2f}x; same answers {same}")
 
 
 def plan_at_revision(rev):

@@ -42,6 +42,7 @@ from robots.typing import ArrayLike
 
 from ..errors import PlanInputError, bad_input
 from .cover import SurfaceCover, surface_cover
+from .distance_cells import DistanceCells
 from .kinematics import frame_poses, joint_tables
 from .obb import axis_reach, centres_within, half_extents, pairs_close, point_distance
 
@@ -60,8 +61,6 @@ DEFAULT_RESOLUTION = 0.002
 SWEEP_SAFETY = 1.05
 #: certify_path refines until one sample step moves at most FINE x resolution
 FINE = 0.1
-#: the near-object tests query the k-d tree at every NEAR_STRIDE-th point and bound the others from it
-NEAR_STRIDE = 16
 
 
 def _geometry(shape: Shape, inflate: float):
@@ -232,6 +231,7 @@ class _ObjectIndex:
     centre: np.ndarray       # (3,) centre of the bounding box (m)
     radius: float            # half the bounding-box diagonal (m)
     tree: Any                # scipy cKDTree of the points
+    cells: DistanceCells     # threshold tests on the distance to the points (the near tests)
     cover: SurfaceCover      # the covering points (m) and the faces each lies on
     vertices: np.ndarray     # (n, 3) float, the mesh's
     faces: np.ndarray        # (m, 3) int64, the mesh's
@@ -288,7 +288,7 @@ def _object_index(mesh, table_z: float | None, body: fcl.CollisionObject | None 
     spacing = max(COVER_SPACING, float(np.sqrt(4.0 * float(mesh.area) / COVER_POINTS)))
     cov = surface_cover(v, f, spacing)
     tree = cKDTree(cov.points, leafsize=COVER_LEAF)
-    return _ObjectIndex(body, 0.5 * (lo + hi), 0.5 * float(np.linalg.norm(hi - lo)), tree, cov, v, f)
+    return _ObjectIndex(body, 0.5 * (lo + hi), 0.5 * float(np.linalg.norm(hi - lo)), tree, DistanceCells(tree), cov, v, f)
 
 
 class CollisionWorld:
@@ -775,10 +775,8 @@ class CollisionWorld:
         """(n,) bool: which of ``points`` (n, 3) in RW may lie within ``distance`` (m) of the object surface.
 
         Conservative: every surface point lies within :attr:`object_cover` of a covering point, so a point is
-        "near" when its nearest covering point is within ``distance`` + that radius (all False without an object).
-        Exact for every point, with few k-d tree queries along a path: the distance to the nearest covering point is
-        1-Lipschitz, so every ``NEAR_STRIDE``-th point is queried and a point within the distance's slack of the
-        last queried one is decided by that bound; the undecided rest are queried.
+        "near" when its nearest covering point is within ``distance`` + that radius (all False without an object);
+        exact for that test, mostly without k-d tree queries (:mod:`planner.motion.distance_cells`).
         """
         P = np.atleast_2d(np.asarray(points, float))
         if self._obj is None:
@@ -786,23 +784,9 @@ class CollisionWorld:
         return self._cover_within(P, np.full(len(P), distance + self._obj.cover.radius))
 
     def _cover_within(self, P: np.ndarray, limit: np.ndarray) -> np.ndarray:
-        """(n,) bool: the nearest covering point of P[i] is within limit[i] (m), exactly. The distance to the
-        nearest point is 1-Lipschitz: every NEAR_STRIDE-th point is queried, a point whose distance to the last
-        queried one is within the slack is decided by that bound, and only the undecided rest are queried."""
+        """(n,) bool: the nearest covering point of P[i] is within limit[i] (m), exactly."""
         assert self._obj is not None
-        tree = self._obj.tree
-        ref = np.arange(len(P)) // NEAR_STRIDE * NEAR_STRIDE
-        d_ref = np.zeros(len(P))
-        d_ref[::NEAR_STRIDE] = tree.query(P[::NEAR_STRIDE])[0]
-        gap = np.linalg.norm(P - P[ref], axis=1)
-        d_ref = d_ref[ref]
-        near = d_ref + gap <= limit - 1e-12
-        open_ = ~near & (d_ref - gap <= limit + 1e-12)
-        if open_.any():
-            lim = limit[open_]
-            d, _ = tree.query(P[open_], distance_upper_bound=float(lim.max()) * (1 + 1e-9) + 1e-12)  # farther: inf
-            near[open_] = d <= lim
-        return near
+        return self._obj.cells.within(P, limit)
 
     def min_object_clearance(self, Q: ArrayLike) -> float:
         """min(object_clearance(q) for q in Q) (m; inf without object or configurations), computed in order of a

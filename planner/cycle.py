@@ -15,6 +15,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from .motion.approach import scan_line_problems
+from .motion.kinematics import ProbeKinematics
 
 if TYPE_CHECKING:
     from robots.robot import Robot
@@ -67,10 +68,10 @@ class CycleParts:
 def _segments(plan: CoveragePlan, robot: Robot, dt: float) -> tuple[BeamSegment, ...]:
     ap, traj = plan.approach, plan.trajectory
     assert ap is not None and traj is not None
-    H_og = np.asarray(plan.tool["H_og"], float)
+    probe = ProbeKinematics(robot, np.asarray(plan.tool["H_og"], float))
     out = []
     for k, (pid, ts, H) in enumerate(zip(plan.order, np.asarray(plan.scan_times, float), plan.scan_poses())):
-        problems = scan_line_problems(traj, ap, k, ts, plan.dwell, H, robot, H_og, dt)
+        problems = scan_line_problems(traj, ap, k, ts, plan.dwell, H, probe, dt)
         a, b = float(ap.arrive[k]), float(ap.leave[k])
         out.append(BeamSegment(int(pid), k + 1, a, float(ts), b, float(ts) - a, b - float(ts) - plan.dwell,
                                not problems, tuple(problems)))

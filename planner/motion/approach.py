@@ -195,33 +195,33 @@ class LineCache:
         return self._done[key]
 
 
-def _line_errors(robot, H_og, Q, H_scan) -> tuple[float, float, float]:
+def _line_errors(probe: ProbeKinematics, Q, H_scan) -> tuple[float, float, float]:
     """(largest distance from the beam line (m), largest rotation (rad), largest offset back along it (m))."""
-    H = ProbeKinematics(robot, H_og).poses(Q)
-    local = np.linalg.inv(H_scan) @ H
+    local = np.linalg.inv(H_scan) @ probe.poses(Q)
     lateral = float(np.max(np.linalg.norm(local[:, :2, 3], axis=1)))
     c = np.clip((np.trace(local[:, :3, :3], axis1=1, axis2=2) - 1) / 2, -1, 1)
     return lateral, float(np.max(np.arccos(c))), float(np.max(-local[:, 2, 3]))
 
 
 def scan_line_problems(traj: JointTrajectory, ap: Approach, k: int, scan_time: float, dwell: float, H_scan: ArrayLike,
-                       robot: Robot, H_og: ArrayLike, dt: float = 0.001) -> list[str]:
+                       probe: ProbeKinematics, dt: float = 0.001) -> list[str]:
     """What is wrong with the approach / retract of the ``k``-th scan of a timed trajectory (empty when right): the
     approach and retract times enclose the scan, the trajectory passes the approach configuration (``distance``
-    back along the beam) before and after it, and the OCT origin stays on the beam line (within STRAIGHT_TOL,
-    orientation within ORIENTATION_TOL) while descending and retracting, sampled every ``dt`` s."""
+    back along the beam) before and after it, and the OCT origin (``probe``: the OCT frame on the robot's flange,
+    ``ProbeKinematics(robot, H_og)``) stays on the beam line (within STRAIGHT_TOL, orientation within
+    ORIENTATION_TOL) while descending and retracting, sampled every ``dt`` s."""
     a, b, ts, T = float(ap.arrive[k]), float(ap.leave[k]), float(scan_time), traj.duration
     if not (0.0 <= a < ts and ts + dwell < b <= T):
         return [f"approach / retract times {a:.3f}, {b:.3f} s do not enclose its scan at {ts:.3f} s"]
     out = []
     if max(np.abs(traj(a) - ap.q[k]).max(), np.abs(traj(b) - ap.q[k]).max()) > 1e-9:
         out.append("the trajectory misses its approach configuration")
-    H_scan, H_og = np.asarray(H_scan, float), np.asarray(H_og, float)
-    end = np.linalg.inv(H_scan) @ robot.fk(ap.q[k], robot.flange_frame) @ H_og
+    H_scan = np.asarray(H_scan, float)
+    end = np.linalg.inv(H_scan) @ probe.poses(ap.q[k][None])[0]
     if np.abs(end[:3, 3] - [0.0, 0.0, -ap.distance]).max() > 1e-6:
         out.append(f"the approach point is not {1000 * ap.distance:.1f} mm back along the beam")
     t = np.concatenate([np.arange(a, ts, dt), [ts], np.arange(ts + dwell, b, dt), [b]])
-    lateral, rot, back = _line_errors(robot, H_og, traj(t), H_scan)
+    lateral, rot, back = _line_errors(probe, traj(t), H_scan)
     if lateral > STRAIGHT_TOL or rot > ORIENTATION_TOL or back > ap.distance + STRAIGHT_TOL:
         out.append(f"the approach / retract leaves the beam line ({1e3 * lateral:.3f} mm off it, "
                    f"tool turned {np.degrees(rot):.3f} deg)")
@@ -234,9 +234,10 @@ def beam_move_failures(traj: JointTrajectory, ap: Approach, scan_times: ArrayLik
     starts and ends at rest at home, and every scan's :func:`scan_line_problems`."""
     out = []
     T = traj.duration
+    probe = ProbeKinematics(robot, H_og)
     for name, t_end in (("start", 0.0), ("end", T)):
         if np.abs(traj(t_end) - ap.home).max() > 1e-9 or np.abs(traj(t_end, 1)).max() > 1e-9:
             out.append(f"the trajectory does not {name} at rest at the home configuration")
     for k, (ts, H_scan) in enumerate(zip(np.asarray(scan_times, float), np.asarray(H_scans, float))):
-        out += [f"scan {k}: {p}" for p in scan_line_problems(traj, ap, k, ts, dwell, H_scan, robot, H_og, dt)]
+        out += [f"scan {k}: {p}" for p in scan_line_problems(traj, ap, k, ts, dwell, H_scan, probe, dt)]
     return out

@@ -44,7 +44,7 @@ from ..errors import PlanInputError, bad_input
 from .cover import SurfaceCover, surface_cover
 from .distance_cells import DistanceCells
 from .kinematics import frame_poses, joint_tables
-from .obb import axis_reach, centres_within, half_extents, pairs_close, point_distance
+from .obb import axis_reach, centres_within, half_extents, pairs_close, point_distance, static_close
 
 if TYPE_CHECKING:
     import trimesh
@@ -649,10 +649,7 @@ class CollisionWorld:
         if self._obj is not None:
             hit_obj = self._object_near(self._obj, C)
         if len(self._ps_i):
-            Ci = C[:, self._ps_i]
-            g_tab = Ci[..., 2] - self._radii[self._ps_i] - res - self._st_z
-            g_sph = np.sqrt(np.sum((Ci - self._st_c) ** 2, axis=2)) - self._radii[self._ps_i] - res - self._st_r
-            hit_st = np.where(self._ps_table, g_tab, g_sph) <= 0
+            hit_st = static_close(C, self._ps_i, self._radii, self._ps_table, self._st_z, self._st_c, self._st_r, res)
         if len(self._pp_i):
             hit_self = pairs_close(H[:min(first_bad, N)], self._pp_i, self._pp_k, self._radii, self._half_swept, 2 * res)
         return self._narrow_phase(H, hit_obj, hit_st, hit_self, -1 if first_bad == N else first_bad)
@@ -662,7 +659,7 @@ class CollisionWorld:
         first colliding configuration, else ``n_bad`` (the first one outside the joint limits, or -1)."""
         tests = []  # per kept pair, in the order checked: (configuration, which mask, column)
         for which, m in enumerate((hit_obj, hit_st, hit_self)):
-            if m is not None:
+            if m is not None and m.any():
                 n, c = np.nonzero(m)
                 tests.append(np.column_stack([n, np.full(len(n), which), c]))
         if not tests:

@@ -152,3 +152,24 @@ def axis_reach(oMi: np.ndarray, H: np.ndarray, axes: np.ndarray, radii: np.ndarr
                 best = max(best, d)
             out[n, j] = best + pad
     return out
+
+
+@njit(cache=True)
+def static_close(C: np.ndarray, shape: np.ndarray, radii: np.ndarray, is_table: np.ndarray, top: np.ndarray,
+                 centre: np.ndarray, radius: np.ndarray, gap: float) -> np.ndarray:  # pragma: no cover - compiled
+    """(N, P) True where moving shape ``shape[p]`` (bounding radius radii[shape[p]], centre C[n, shape[p]] (N, K, 3)
+    m) may come within ``gap`` of static body p: a table (``is_table[p]``, top at z = top[p]) or a sphere (centre[p],
+    radius[p]) — the numpy expressions of the vectorised broad phase, bit for bit."""
+    N, P = C.shape[0], shape.shape[0]
+    out = np.empty((N, P), np.bool_)
+    for n in range(N):
+        for p in range(P):
+            i = shape[p]
+            if is_table[p]:
+                out[n, p] = C[n, i, 2] - radii[i] - gap - top[p] <= 0
+            else:
+                dx = C[n, i, 0] - centre[p, 0]
+                dy = C[n, i, 1] - centre[p, 1]
+                dz = C[n, i, 2] - centre[p, 2]
+                out[n, p] = np.sqrt(dx * dx + dy * dy + dz * dz) - radii[i] - gap - radius[p] <= 0
+    return out

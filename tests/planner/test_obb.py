@@ -242,3 +242,27 @@ def test_axis_reach_bounds_every_point_of_the_shapes_it_moves():
                 far = max(far, np.linalg.norm(np.cross(ball - oMi[n, j, :3, 3], a), axis=1).max(),
                           np.linalg.norm(radial) + radii[k])
             assert got[n, j] - 0.002 == pytest.approx(far, abs=1e-12)
+
+
+def test_static_close_equals_the_numpy_expression():
+    """static_close (compiled) = the vectorised table / sphere gap test, bit for bit, also exactly on the boundary."""
+    from planner.motion.obb import static_close
+
+    rng = np.random.default_rng(5)
+    N, K, P = 200, 6, 7
+    C = rng.normal(scale=0.3, size=(N, K, 4, 4))[:, :, :3, 3]  # strided, as the world passes it
+    shape = rng.integers(0, K, P)
+    radii = rng.uniform(0.02, 0.1, K)
+    is_table = np.array([True, False, False, True, False, False, False])
+    top, centre, radius = rng.normal(scale=0.1, size=P), rng.normal(scale=0.2, size=(P, 3)), rng.uniform(0, 0.2, P)
+    Ci = C[:, shape]
+    g = np.where(is_table, Ci[..., 2] - radii[shape] - 0.001 - top,
+                 np.sqrt(np.sum((Ci - centre) ** 2, axis=2)) - radii[shape] - 0.001 - radius)
+    got = static_close(C, shape, radii, is_table, top, centre, radius, 0.001)
+    assert 0.05 < got.mean() < 0.95
+    assert np.array_equal(got, g <= 0)
+    radius = radius + g[0]  # configuration 0 exactly on every sphere's boundary
+    top = top + g[0]
+    g0 = np.where(is_table, Ci[0, :, 2] - radii[shape] - 0.001 - top,
+                  np.sqrt(np.sum((Ci[0] - centre) ** 2, axis=1)) - radii[shape] - 0.001 - radius)
+    assert np.array_equal(static_close(C, shape, radii, is_table, top, centre, radius, 0.001)[0], g0 <= 0)

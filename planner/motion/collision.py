@@ -44,7 +44,7 @@ from ..errors import PlanInputError, bad_input
 from .cover import SurfaceCover, surface_cover
 from .distance_cells import DistanceCells
 from .kinematics import frame_poses, joint_tables
-from .obb import axis_reach, centres_within, half_extents, pairs_close, point_distance, static_close
+from .obb import axis_reach, half_extents, pairs_close, point_distance, static_close
 
 if TYPE_CHECKING:
     import trimesh
@@ -487,13 +487,9 @@ class CollisionWorld:
         return getattr(self.moving[k], which)
 
     def _object_near(self, obj: _ObjectIndex, C) -> np.ndarray:
-        """(N, K) True where shape k at configuration n, inflated by margin + resolution, may touch the object."""
-        cand = centres_within(C, obj.centre, self._radii_near + obj.radius)
-        out = np.zeros(C.shape[:-1], bool)
-        if cand.any():  # shape by shape, so that consecutive points follow one shape along the path
-            radii = np.broadcast_to(self._radii_near, C.shape[:-1]).T[cand.T]
-            out.T[cand.T] = self._cover_within(np.swapaxes(C, 0, 1)[cand.T], radii + obj.cover.radius)
-        return out
+        """(N, K) True where shape k at configuration n, inflated by margin + resolution, may touch the object: its
+        bounding sphere meets the object's, and its nearest covering point is within its radius + the cover's."""
+        return obj.cells.within(C, self._radii_near + obj.cover.radius, obj.centre, self._radii_near + obj.radius)
 
     def _hit(self, a, b) -> bool:
         res = fcl.CollisionResult()
@@ -591,7 +587,7 @@ class CollisionWorld:
     def is_valid(self, q: ArrayLike) -> bool:
         """Joint limits respected and collision-free (used as OMPL state validity checker)."""
         q = np.asarray(q, float)
-        if np.any(q < self.robot.q_min) or np.any(q > self.robot.q_max):
+        if not np.all((q >= self.robot.q_min) & (q <= self.robot.q_max)):  # NaN: invalid
             return False
         return not self.in_collision(q)
 
@@ -637,7 +633,7 @@ class CollisionWorld:
         """
         Q = np.asarray(Q, float)
         lo, hi = np.asarray(self.robot.q_min), np.asarray(self.robot.q_max)
-        bad = np.flatnonzero(np.any((Q < lo) | (Q > hi), axis=1))
+        bad = np.flatnonzero(~np.all((Q >= lo) & (Q <= hi), axis=1))  # NaN: invalid
         first_bad = int(bad[0]) if bad.size else len(Q)
         N, K = len(Q), len(self.moving)
         H = np.empty((N, K, 4, 4))

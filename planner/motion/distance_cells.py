@@ -16,10 +16,13 @@ point (both sides of each test keep 1e-12 m of slack, as the exact comparison's 
 """
 from __future__ import annotations
 
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 from numba import njit
+
+if TYPE_CHECKING:
+    from robots.typing import ArrayLike
 
 #: cell edge (m): a point within half a cell diagonal (3.5 mm) of its limit is queried exactly
 CELL = 0.004
@@ -32,14 +35,19 @@ _FAR, _NEAR, _OPEN, _MISSING = 0, 1, 2, 3
 
 
 @njit(cache=True)
-def _classify(P, limit, origin, h, shape, dist, reach, state, missing):  # pragma: no cover - compiled
+def _classify(P, limit, centre, bound, origin, h, shape, dist, reach, state, missing):  # pragma: no cover - compiled
     """state[i] = _NEAR / _FAR / _OPEN / _MISSING (its cell not yet computed: listed in ``missing``) for P[i]
-    against limit[i]; returns the number of missing entries written."""
+    against limit[i]; _FAR at once where |P[i] - centre| > bound[i] (the caller's bounding-sphere test).
+    Returns the number of missing entries written."""
     n_missing = 0
     for i in range(P.shape[0]):
         x, y, z = P[i, 0], P[i, 1], P[i, 2]
         if not (np.isfinite(x) and np.isfinite(y) and np.isfinite(z)):
             state[i] = _OPEN
+            continue
+        dx, dy, dz = x - centre[0], y - centre[1], z - centre[2]
+        if not np.sqrt(dx * dx + dy * dy + dz * dz) <= bound[i]:
+            state[i] = _FAR
             continue
         fx, fy, fz = (x - origin[0]) / h, (y - origin[1]) / h, (z - origin[2]) / h
         if fx < 0 or fy < 0 or fz < 0 or fx >= shape[0] or fy >= shape[1] or fz >= shape[2]:
@@ -86,27 +94,35 @@ class DistanceCells:
         self.filled = 0  # cells computed so far
         self.queried = 0  # points decided by an exact query
 
-    def within(self, P: np.ndarray, limit: np.ndarray) -> np.ndarray:
-        """(n,) bool: the nearest point of the set lies within limit[i] (m) of P[i] (n, 3) m."""
-        P = np.ascontiguousarray(P, float).reshape(-1, 3)
-        limit = np.ascontiguousarray(np.broadcast_to(np.asarray(limit, float), (len(P),)))
+    def within(self, P: np.ndarray, limit: ArrayLike, centre: ArrayLike = (0.0, 0.0, 0.0),
+               bound: ArrayLike = np.inf) -> np.ndarray:
+        """Bool array of P's leading shape: the nearest point of the set lies within ``limit`` (m; broadcast to
+        that shape) of the positions P (..., 3) m. Positions farther than ``bound`` (broadcast likewise) from
+        ``centre`` (3,) are False at once (a bounding-sphere test the caller would make first)."""
+        P = np.asarray(P, float)
+        lead = P.shape[:-1]
+        P = np.ascontiguousarray(P.reshape(-1, 3))
+        limit = np.ascontiguousarray(np.broadcast_to(np.asarray(limit, float), lead).reshape(-1))
+        bound = np.ascontiguousarray(np.broadcast_to(np.asarray(bound, float), lead).reshape(-1))
+        centre = np.asarray(centre, float)
         state, missing = np.empty(len(P), np.int8), np.empty(len(P), np.int64)
-        n_missing = _classify(P, limit, self.origin, self.cell, self.shape, self._dist, self.reach, state, missing)
+        args = (self.origin, self.cell, self.shape, self._dist, self.reach, state, missing)
+        n_missing = _classify(P, limit, centre, bound, *args)
         if n_missing:
             new = np.unique(missing[:n_missing])
             centres = (np.column_stack(np.unravel_index(new, tuple(self.shape))) + 0.5) * self.cell + self.origin
             self._dist[new] = self.tree.query(centres)[0]
             self.filled += len(new)
-            _classify(P, limit, self.origin, self.cell, self.shape, self._dist, self.reach, state, missing)
+            _classify(P, limit, centre, bound, *args)
         near = state == _NEAR
         open_ = np.flatnonzero(state == _OPEN)
         if open_.size:
             bad = open_[~np.all(np.isfinite(P[open_]), axis=1)]
             if bad.size:
-                raise ValueError(f"DistanceCells.within: P[{int(bad[0])}] = {P[bad[0]].tolist()} is not finite "
-                                 f"({bad.size} such rows); give finite positions in metres")
+                raise ValueError(f"DistanceCells.within: position {int(bad[0])} = {P[bad[0]].tolist()} is not "
+                                 f"finite ({bad.size} such); give finite positions in metres")
             lim = limit[open_]
             d, _ = self.tree.query(P[open_], distance_upper_bound=float(np.max(lim, initial=0.0)) * (1 + 1e-9) + 1e-12)
             near[open_] = d <= lim  # beyond the bound: inf
             self.queried += open_.size
-        return near
+        return near.reshape(lead)

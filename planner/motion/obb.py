@@ -112,22 +112,6 @@ def pairs_close(H: np.ndarray, first: np.ndarray, second: np.ndarray, radii: np.
 
 
 @njit(cache=True)
-def centres_within(C: np.ndarray, centre: np.ndarray, bound: np.ndarray) -> np.ndarray:  # pragma: no cover - compiled
-    """(N, K) bool: |C[n, k] - centre| <= bound[k] for points C (N, K, 3) m, centre (3,), bounds (K,) — the
-    numpy expression ``np.sqrt(np.sum((C - centre) ** 2, axis=-1)) <= bound`` bit for bit, without its
-    temporaries."""
-    N, K = C.shape[0], C.shape[1]
-    out = np.empty((N, K), np.bool_)
-    for n in range(N):
-        for k in range(K):
-            dx = C[n, k, 0] - centre[0]
-            dy = C[n, k, 1] - centre[1]
-            dz = C[n, k, 2] - centre[2]
-            out[n, k] = np.sqrt(dx * dx + dy * dy + dz * dz) <= bound[k]
-    return out
-
-
-@njit(cache=True)
 def axis_reach(oMi: np.ndarray, H: np.ndarray, axes: np.ndarray, radii: np.ndarray, moved_by: np.ndarray,
                pad: float) -> np.ndarray:  # pragma: no cover - compiled
     """(N, n) r_j (m): the largest distance from joint j's axis to a point of a shape it moves (the shape's centre's

@@ -44,7 +44,7 @@ def test_a_point_off_the_grid_or_not_finite(tree):
     far = tree.data.max(axis=0) + [0.03, 0, 0]
     np.testing.assert_array_equal(cells.within(np.array([far, far]), np.array([0.019, 0.5])), [False, True])
     for bad in (np.nan, np.inf):
-        with pytest.raises(ValueError, match=r"P\[1\] = \[.*\] is not finite"):
+        with pytest.raises(ValueError, match=r"position 1 = \[.*\] is not finite"):
             cells.within(np.array([far, [bad, 0, 0]]), np.array([0.01, 0.01]))
     np.testing.assert_array_equal(cells.within(np.zeros((0, 3)), np.zeros(0)), np.zeros(0, bool))
 
@@ -57,3 +57,20 @@ def test_a_wrong_cell_value_would_be_seen(tree):
     assert cells.within(P, limit).all()
     cells._dist[~np.isnan(cells._dist)] += 0.01
     assert not cells.within(P, limit).all()
+
+
+def test_grid_of_positions_with_a_bounding_sphere(tree):
+    """(N, K, 3) positions (strided, as the collision world passes shape centres), per-column limits and sphere
+    bounds: (N, K) answers = inside the sphere and the exact test, also exactly on the sphere's boundary."""
+    rng = np.random.default_rng(8)
+    N, K = 150, 5
+    C = (tree.data.mean(axis=0) + rng.normal(scale=0.08, size=(N, K, 4, 4)).transpose(0, 1, 3, 2)[..., :3])[:, :, 3]
+    limit, bound = rng.uniform(0.005, 0.12, K), rng.uniform(0.02, 0.15, K)
+    centre = tree.data.mean(axis=0) + 0.01
+    sphere = np.sqrt(np.sum((C - centre) ** 2, axis=-1))
+    bound[0] = sphere[0, 0]  # on the boundary: inside
+    cells = DistanceCells(tree)
+    got = cells.within(C, limit, centre, bound)
+    expect = (sphere <= bound) & (tree.query(C.reshape(-1, 3))[0].reshape(N, K) <= limit)
+    assert got.shape == (N, K) and 0.05 < expect.mean() < 0.95 and got[0, 0] == expect[0, 0]
+    np.testing.assert_array_equal(got, expect)

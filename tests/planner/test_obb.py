@@ -201,20 +201,6 @@ def test_compiled_pair_test_equals_the_vectorised_one():
     np.testing.assert_array_equal(got, expect)
 
 
-def test_centres_within_equals_the_numpy_expression():
-    from planner.motion.obb import centres_within
-
-    rng = np.random.default_rng(4)
-    for N, K in ((1, 1), (7, 5), (300, 11)):
-        H = rng.normal(scale=0.3, size=(N, K, 4, 4))
-        C = H[:, :, :3, 3]  # strided, as the world passes it
-        centre, bound = rng.normal(scale=0.1, size=3), rng.uniform(0.1, 0.6, K)
-        ref = np.sqrt(np.sum((C - centre) ** 2, axis=-1)) <= bound
-        assert np.array_equal(centres_within(C, centre, bound), ref)
-        d = np.sqrt(np.sum((C - centre) ** 2, axis=-1))  # on the boundary exactly
-        assert np.array_equal(centres_within(C, centre, d[0]), d <= d[0])
-
-
 def test_axis_reach_bounds_every_point_of_the_shapes_it_moves():
     """axis_reach (compiled): r_j - pad is the largest distance from joint j's axis line to a point of the bounding
     balls of the shapes j moves (reached by the ball point farthest from the axis), 0 where it moves none."""

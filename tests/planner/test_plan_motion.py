@@ -315,6 +315,18 @@ def test_batched_checks_agree_with_single_checks(cell, sphere, world):
         assert k == (int(expect[0]) if expect.size else -1)
 
 
+
+def test_a_configuration_that_is_not_finite_is_never_free(cell, world):
+    """NaN or inf joints are invalid in every check (a NaN compares false with both limits: it must not pass them)."""
+    q = np.asarray(cell.robot.q_min) * 0.1
+    assert world.is_valid(q) and world.configs_free(np.array([q, q])) == -1
+    for bad in (np.nan, np.inf):
+        qb = q.copy()
+        qb[2] = bad
+        assert not world.is_valid(qb)
+        assert world.configs_free(np.array([q, qb, q])) == 1
+        assert world.segment_free(q, qb)[0] is False
+
 @pytest.mark.parametrize("fraction", [0.05, 0.0, 1.0])
 def test_object_clearance_equals_full_mesh_distance(cell, sphere, world, fraction, monkeypatch):
     """The local-patch distance query returns exactly FCL's distance to the whole mesh (``clearance``), with the

@@ -19,9 +19,10 @@ Baselines measured in the same run:
 
 * before / after (``--before REV``): the same 60 deg cap planned by the library at a git revision of this
   repository, in a fresh interpreter after the same warm-up: time per planned patch, CPU and wall.
-* near tests (in ``--cap60``): the 60 deg cap plan's near-object and near-tissue tests, recorded and replayed on
-  fresh distance cells (ours) and by a baseline querying the k-d tree at every 16th point and bounding the others
-  (the planner's former method), whole sequences alternately, best of 3 each, the same answers;
+* near tests (in ``--cap60``): the 60 deg cap plan's object broad phase and near-tissue tests, recorded and
+  replayed on fresh distance cells (ours) and by a baseline (numpy bounding-sphere test, then the k-d tree at
+  every 16th position and the others bounded from it: the planner's former method), whole sequences
+  alternately, best of 3 each, the same answers;
 * long mesh edges (``--tissue-before REV``): the demo's tissue phantom (120 x 100 mm, 98,640 faces, slivers up
   to 78 mm long on its underside and walls), its whole visible surface planned in 6D by ours and by the
   library at REV, in fresh interpreters: CPU by stage, the same plan or not.
@@ -207,25 +208,39 @@ def stride_within(tree, P, limit, stride=16):
     return near
 
 
+def stride_sphere_within(tree, P, limit, centre, bound):
+    """Baseline object broad phase and near-tissue test (the planner's former one): the bounding-sphere test in
+    numpy, then :func:`stride_within` on the positions inside the sphere."""
+    P = np.asarray(P, float)
+    lead = P.shape[:-1]
+    P = P.reshape(-1, 3)
+    limit, bound = (np.broadcast_to(np.asarray(x, float), lead).reshape(-1) for x in (limit, bound))
+    out = np.sqrt(np.sum((P - centre) ** 2, axis=1)) <= bound
+    if out.any():
+        out[out] = stride_within(tree, P[out], limit[out])
+    return out.reshape(lead)
+
+
 def compare_near_tests(mesh, cell, roi, name):
-    """The cap plan's near tests (every ``_cover_within`` call, in order) replayed on fresh distance cells (ours)
-    and by the stride k-d tree baseline, whole sequences alternately, best of 3 each; the same answers."""
-    from planner.motion import collision
+    """The cap plan's near tests (every ``DistanceCells.within`` call, in order: the object broad phase of the
+    collision checks and the near-tissue zone of the timing) replayed on fresh distance cells (ours) and by the
+    baseline :func:`stride_sphere_within`, whole sequences alternately, best of 3 each; the same answers."""
     from planner.motion.distance_cells import DistanceCells
 
     calls = []
-    original = collision.CollisionWorld._cover_within
+    original = DistanceCells.within
 
-    def record(world, P, limit):
-        calls.append((world, P.copy(), np.asarray(limit).copy()))
-        return original(world, P, limit)
+    def record(cells, P, limit, centre=(0.0, 0.0, 0.0), bound=np.inf):
+        calls.append((cells.tree, *(np.array(x, float) for x in (P, limit, centre, bound))))
+        return original(cells, P, limit, centre, bound)
 
-    collision.CollisionWorld._cover_within = record
+    DistanceCells.within = record
     try:
         plan_coverage(mesh, cell=cell, roi=roi)
     finally:
-        collision.CollisionWorld._cover_within = original
-    tree = calls[-1][0]._obj.tree
+        DistanceCells.within = original
+    tree = calls[-1][0]
+    calls = [c[1:] for c in calls if c[0] is tree]  # the plan's own world
     times: dict = {"cells": np.inf, "stride": np.inf}
     answers: dict = {}
     cells = DistanceCells(tree)
@@ -233,14 +248,15 @@ def compare_near_tests(mesh, cell, roi, name):
         for how in times:
             fresh = DistanceCells(tree)
             c0 = time.process_time()
-            out = [fresh.within(P, limit) if how == "cells" else stride_within(tree, P, limit) for _, P, limit in calls]
+            out = [fresh.within(*c) if how == "cells" else stride_sphere_within(tree, *c) for c in calls]
             times[how] = min(times[how], time.process_time() - c0)
             answers[how] = out
             cells = fresh if how == "cells" else cells
     same = all(np.array_equal(a, b) for a, b in zip(answers["cells"], answers["stride"]))
-    print(f"{name}, near tests: {len(calls)} calls, {sum(len(P) for _, P, _ in calls)} points; distance cells "
-          f"{times['cells']:.3f} s CPU ({cells.filled} cells filled, {cells.queried} points queried), stride k-d tree "
-          f"baseline {times['stride']:.3f} s -> {times['stride'] / times['cells']:.2f}x; same answers {same}")
+    n_points = sum(int(np.prod(P.shape[:-1])) for P, *_ in calls)
+    print(f"{name}, near tests: {len(calls)} calls, {n_points} positions; distance cells {times['cells']:.3f} s CPU "
+          f"({cells.filled} cells filled, {cells.queried} positions queried), stride k-d tree baseline "
+          f"{times['stride']:.3f} s -> {times['stride'] / times['cells']:.2f}x; same answers {same}")
 
 
 def plan_at_revision(rev):

@@ -598,6 +598,9 @@ class CollisionWorld:
         """
         qa = np.asarray(qa, float)
         qb = np.asarray(qb, float)
+        for q in (qa, qb):
+            if not np.all(np.isfinite(q)):
+                return False, q
         dq = qb - qa
         total = SWEEP_SAFETY * float(self.reach_radii(qa[None])[0] @ np.abs(dq))
         n = int(min(200000, max(2, np.ceil(total / (FINE * self.resolution)) + 1)))

@@ -269,6 +269,30 @@ def concatenate(parts: Sequence[JointTrajectory]) -> JointTrajectory:
     return JointTrajectory(np.concatenate(xs), np.concatenate(cs, axis=1))
 
 
+@njit(cache=True)
+def _peaks(x: np.ndarray, c: np.ndarray, order: int) -> np.ndarray:  # pragma: no cover - compiled
+    """:func:`peak_abs` of the cubic pieces c (4, m, dof) on breakpoints x (m + 1,), the same arithmetic."""
+    m, dof = c.shape[1], c.shape[2]
+    out = np.zeros(dof)
+    for i in range(m):
+        h = x[i + 1] - x[i]
+        for j in range(dof):
+            c0, c1, c2 = c[0, i, j], c[1, i, j], c[2, i, j]
+            if order == 2:
+                v = max(abs(2 * c1), abs(6 * c0 * h + 2 * c1))
+            else:
+                v = max(abs(c2), abs(3 * c0 * h * h + 2 * c1 * h + c2))
+                if c0 != 0:
+                    tau = -c1 / (3 * c0)
+                    if tau > 0 and tau < h:
+                        vert = abs(c2 - c1 * c1 / (3 * c0))
+                        if vert > v:
+                            v = vert
+            if v > out[j]:
+                out[j] = v
+    return out
+
+
 def peak_abs(traj: JointTrajectory, order: int) -> np.ndarray:
     """Exact max over time of |d^order q / dt^order| per joint (order 1 or 2) of a cubic trajectory.
 
@@ -278,17 +302,9 @@ def peak_abs(traj: JointTrajectory, order: int) -> np.ndarray:
     c = traj.coefficients
     if c.shape[0] != 4:
         raise bad_input(PlanInputError, "trajectory order", c.shape[0] - 1, "peak_abs handles cubic pieces")
-    h = np.diff(traj.breakpoints)[:, None]
-    c0, c1, c2 = c[0], c[1], c[2]
-    if order == 2:
-        return np.maximum(np.abs(2 * c1), np.abs(6 * c0 * h + 2 * c1)).max(axis=0)
-    if order == 1:
-        ends = np.maximum(np.abs(c2), np.abs(3 * c0 * h * h + 2 * c1 * h + c2))
-        with np.errstate(divide="ignore", invalid="ignore"):
-            tau = np.where(c0 != 0, -c1 / (3 * c0), -1.0)
-            vert = np.where((tau > 0) & (tau < h), np.abs(c2 - c1 * c1 / (3 * c0)), 0.0)
-        return np.maximum(ends, np.nan_to_num(vert)).max(axis=0)
-    raise bad_input(PlanInputError, "order", order, "use 1 (velocity) or 2 (acceleration)")
+    if order not in (1, 2):
+        raise bad_input(PlanInputError, "order", order, "use 1 (velocity) or 2 (acceleration)")
+    return _peaks(traj.breakpoints, c, order)
 
 
 def reverse(traj: JointTrajectory) -> JointTrajectory:

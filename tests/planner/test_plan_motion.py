@@ -361,3 +361,29 @@ def test_validation_reports_the_first_colliding_rest_configuration(cell, sphere,
     rep = validate_trajectory(dwell(q0, 1.0), world, lim, [0.0], [q0], 1.0, extra_rest=np.vstack([outside, bad, q0]))
     assert [f for f in rep.failures if "at a rest configuration" in f]
     assert rep.n_collision_checks == free.n_collision_checks  # q0, outside, bad: as many as q0, outside, q0
+
+
+def test_peak_abs_is_the_exact_extremum_of_each_cubic_piece():
+    """peak_abs (compiled) = the vectorised closed form (piece ends, and the velocity's vertex inside a piece), and
+    bounds a dense sampling of the trajectory, which comes within 1e-4 of it (the pieces are not continuous here)."""
+    from planner.motion.trajectory import JointTrajectory
+
+    rng = np.random.default_rng(21)
+    x = np.concatenate([[0.0], np.cumsum(rng.uniform(0.01, 0.3, 40))])
+    c = rng.normal(size=(4, 40, 6))
+    c[0, 3, 2] = 0.0  # a piece whose velocity is linear
+    traj = JointTrajectory(x, c)
+    h = np.diff(x)[:, None]
+    c0, c1, c2 = c[0], c[1], c[2]
+    acc = np.maximum(np.abs(2 * c1), np.abs(6 * c0 * h + 2 * c1)).max(axis=0)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        tau = np.where(c0 != 0, -c1 / (3 * c0), -1.0)
+        vert = np.where((tau > 0) & (tau < h), np.abs(c2 - c1 * c1 / (3 * c0)), 0.0)
+    vel = np.maximum(np.maximum(np.abs(c2), np.abs(3 * c0 * h * h + 2 * c1 * h + c2)), np.nan_to_num(vert)).max(axis=0)
+    assert np.array_equal(peak_abs(traj, 1), vel) and np.array_equal(peak_abs(traj, 2), acc)
+    t = np.linspace(0, traj.duration, 400_001)
+    for order, peak in ((1, vel), (2, acc)):
+        sampled = np.abs(traj(t, order)).max(axis=0)
+        assert np.all(sampled <= peak * (1 + 1e-12)) and np.allclose(sampled, peak, rtol=1e-4)
+    with pytest.raises(PlanInputError, match="order"):
+        peak_abs(traj, 3)

@@ -27,7 +27,11 @@ Baselines measured in the same run:
   to 78 mm long on its underside and walls), its whole visible surface planned in 6D by ours and by the
   library at REV, in fresh interpreters: CPU by stage, the same plan or not.
 
-Usage: .venv/bin/python benchmarks/plan.py [--quick | --cap60] [--before REV] [--tissue-before REV]
+* spread (``--before REV --processes K``): the 60 deg cap planned in K fresh processes of this tree and K of the
+  library at REV, alternately: CPU time min / median / max of each (one plan's CPU time varies between
+  processes on a shared machine by up to ~40 %).
+
+Usage: .venv/bin/python benchmarks/plan.py [--quick | --cap60] [--before REV [--processes K]] [--tissue-before REV]
 """
 from __future__ import annotations
 
@@ -261,20 +265,25 @@ def compare_near_tests(mesh, cell, roi, name):
 
 def plan_at_revision(rev):
     """(wall s, CPU s, planned patches, cycle s, order) of the 60 deg cap planned by the library at git revision
-    ``rev`` of this repository (exported to a temporary folder, run in a fresh interpreter after the same warm-up)."""
-    import json
-    import subprocess
-    import tempfile
-
-    root = os.path.dirname(_here)
-    with tempfile.TemporaryDirectory() as tmp:
-        tar = subprocess.run(["git", "-C", root, "archive", rev], check=True, capture_output=True).stdout
-        subprocess.run(["tar", "-x", "-C", tmp], input=tar, check=True)
-        env = {**os.environ, "PYTHONPATH": tmp}
-        out = subprocess.run([sys.executable, "-c", _CAP60.format(R=R)], cwd=tmp, env=env, check=True,
-                             capture_output=True, text=True).stdout
-    d = json.loads(out)
+    ``rev`` of this repository (None: this tree), in a fresh interpreter after the same warm-up."""
+    d = _run_at(_CAP60.format(R=R), rev)
     return d["wall"], d["cpu"], d["planned"], d["cycle"], d["order"]
+
+
+def compare_processes(rev: str, k: int) -> None:
+    """The 60 deg cap planned in 2 k fresh interpreters, this tree and the library at ``rev`` alternately (the
+    machine's speed drifts over minutes): CPU time per plan, min / median / max of each, and how many of ours
+    meet the 3 s target."""
+    cpu: dict = {"ours": [], rev: []}
+    for _ in range(k):
+        for name, at in (("ours", None), (rev, rev)):
+            cpu[name].append(plan_at_revision(at)[1])
+    print(f"sphere cap 60 deg end to end in {k} fresh processes each, alternately (CPU s, min / median / max):")
+    for name, c in cpu.items():
+        print(f"{'':>18s}  {name:>10s}: {min(c):.2f} / {np.median(c):.2f} / {max(c):.2f}   ("
+              + ", ".join(f"{x:.2f}" for x in c) + ")")
+    print(f"{'':>18s}  median ratio {np.median(cpu[rev]) / np.median(cpu['ours']):.2f}x; ours <= 3 s in "
+          f"{sum(x <= 3 for x in cpu['ours'])} of {k}")
 
 
 def compare_revision(ours, w_o, c_o, rev):
@@ -367,11 +376,18 @@ def main():
     ap.add_argument("--cap60", action="store_true", help="only the 60 deg cap: end to end vs baseline, overlap")
     ap.add_argument("--before", metavar="REV", help="also plan the 60 deg cap with the library at this git revision "
                     "(before / after per patch)")
+    ap.add_argument("--processes", type=int, default=0, metavar="K", help="with --before: plan the 60 deg cap in K "
+                    "fresh processes for this tree and K for REV, alternately, and print both distributions")
     ap.add_argument("--tissue-before", metavar="REV", help="only the demo's tissue phantom, planned by ours and by "
                     "the library at this git revision")
     args = ap.parse_args()
     if args.tissue_before:
         compare_tissue(args.tissue_before)
+        return
+    if args.processes:
+        if not args.before:
+            ap.error("--processes K compares against --before REV: give both")
+        compare_processes(args.before, args.processes)
         return
     print(f"load average {', '.join(f'{x:.2f}' for x in os.getloadavg())} on {os.cpu_count()} CPUs "
           "(wall timings under load are pessimistic; CPU time is printed beside them)")

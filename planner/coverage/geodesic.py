@@ -23,6 +23,7 @@ from __future__ import annotations
 
 from collections import defaultdict
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 import trimesh
@@ -168,42 +169,74 @@ def principal_axis(X: np.ndarray) -> np.ndarray:
     return a if a @ _ORIENT >= 0 else -a
 
 
+@dataclass
+class Region:
+    """One connected part of a seeding region, prepared for geodesic distances.
+
+    faces : (m,) its mesh faces; V (n, 3), F (m, 3): its vertices (m) and triangles; Vg: V Taubin-smoothed;
+    solver : the heat-method distance solver on (Vg, F), None for a part too small to seed more than one centre
+    (its largest face's centre); boundary : its boundary vertices (indices into V).
+    """
+
+    faces: np.ndarray
+    V: np.ndarray
+    F: np.ndarray
+    Vg: np.ndarray
+    solver: Any | None
+    boundary: np.ndarray
+
+
+def seeding_regions(mesh: trimesh.Trimesh, faces: np.ndarray, spacing: float, smooth_iterations: int = 10
+                    ) -> list[Region]:
+    """The connected parts of the faces ``faces`` of ``mesh`` with their distance solvers (the costly step of
+    :func:`ring_samples`, shared by its modes); a part under 4 faces or (spacing / 2)^2 of area gets none."""
+    import potpourri3d as pp3d
+
+    faces = np.asarray(faces, np.int64)
+    sub = mesh.faces[faces]
+    adj_sub = trimesh.graph.face_adjacency(sub)
+    labels = trimesh.graph.connected_component_labels(adj_sub, node_count=len(faces))
+    out = []
+    for lab in np.unique(labels):
+        fl = faces[labels == lab]
+        uv, inv = np.unique(mesh.faces[fl], return_inverse=True)
+        V = np.asarray(mesh.vertices[uv], float)
+        F = inv.reshape(-1, 3)
+        if len(F) < 4 or float(mesh.area_faces[fl].sum()) < (spacing / 2) ** 2:
+            out.append(Region(fl, V, F, V, None, np.zeros(0, np.int64)))
+            continue
+        # distances on a Taubin-smoothed copy: RGB-D noise would lengthen geodesics and rings
+        Vg = _smoothed(V, F, smooth_iterations)
+        edges = np.sort(np.concatenate([F[:, [0, 1]], F[:, [1, 2]], F[:, [2, 0]]]), axis=1).astype(np.int64)
+        uk, cnt = np.unique(edges[:, 0] * len(V) + edges[:, 1], return_counts=True)
+        once = uk[cnt == 1]
+        boundary = np.unique(np.r_[once // len(V), once % len(V)])
+        out.append(Region(fl, V, F, Vg, pp3d.MeshHeatMethodDistanceSolver(Vg, F), boundary))
+    return out
+
+
 def ring_samples(mesh: trimesh.Trimesh, faces: np.ndarray, spacing: float, fov: float,
-                 smooth_iterations: int = 10, mode: str = "rings") -> RingSamples:
+                 smooth_iterations: int = 10, mode: str = "rings", regions: list[Region] | None = None) -> RingSamples:
     """Seed patch centres on the faces ``faces`` of ``mesh`` (see the module docstring).
 
     spacing : distance between neighbouring centres along the surface (m), (1 - overlap) * fov.
     fov     : footprint side (m); the outermost ring lies within fov / 2 of the region's edge.
     smooth_iterations : Taubin smoothing passes applied before measuring distances (0: none).
     mode    : "rings" or "rows" (see the module docstring); a closed region always uses rings.
+    regions : :func:`seeding_regions` of the same mesh, faces, spacing and smoothing, when already prepared.
     """
-    import potpourri3d as pp3d
-
-    faces = np.asarray(faces, np.int64)
     field = np.zeros((len(mesh.faces), 3))
     pts, fcs, rad = [], [], []
-    sub = mesh.faces[faces]
-    adj_sub = trimesh.graph.face_adjacency(sub)
-    labels = trimesh.graph.connected_component_labels(adj_sub, node_count=len(faces))
-    for lab in np.unique(labels):
-        fl = faces[labels == lab]
-        uv, inv = np.unique(mesh.faces[fl], return_inverse=True)
-        V = np.asarray(mesh.vertices[uv], float)
-        F = inv.reshape(-1, 3)
-        area = float(mesh.area_faces[fl].sum())
-        if len(F) < 4 or area < (spacing / 2) ** 2:
+    if regions is None:
+        regions = seeding_regions(mesh, faces, spacing, smooth_iterations)
+    for region in regions:
+        fl, V, F, Vg, solver, boundary = region.faces, region.V, region.F, region.Vg, region.solver, region.boundary
+        if solver is None:
             k = int(np.argmax(mesh.area_faces[fl]))
             pts.append(mesh.triangles_center[fl[k]][None])
             fcs.append(fl[k:k + 1])
             rad.append(np.zeros((1, 3)))
             continue
-        # distances on a Taubin-smoothed copy: RGB-D noise would lengthen geodesics and rings
-        Vg = _smoothed(V, F, smooth_iterations)
-        solver = pp3d.MeshHeatMethodDistanceSolver(Vg, F)
-        edges = np.sort(np.concatenate([F[:, [0, 1]], F[:, [1, 2]], F[:, [2, 0]]]), axis=1).astype(np.int64)
-        uk, cnt = np.unique(edges[:, 0] * len(V) + edges[:, 1], return_counts=True)
-        once = uk[cnt == 1]
-        boundary = np.unique(np.r_[once // len(V), once % len(V)])
         if mode == "rows" and boundary.size:
             c0 = V.mean(0)
             u = (V[boundary] - c0) @ principal_axis(V - c0)

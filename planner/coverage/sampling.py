@@ -33,7 +33,7 @@ from robots.scanhead import OctSpec
 
 from ..errors import PlanInputError, bad_input
 from .frames import footprint_normals, oct_pose, x_hints
-from .geodesic import ring_samples
+from .geodesic import Region, ring_samples, seeding_regions
 from .mesh import check_mesh
 from .patch import DEFAULT_DEPTH_OFFSET, Patch, PatchSet
 from .roi import resolve_roi
@@ -190,8 +190,10 @@ def sample_patches(mesh: trimesh.Trimesh, fov: float = 0.010, overlap: float = 0
         used = "grid"
     else:
         tried = []
+        regions = seeding_regions(mesh, roi.faces, spacing)  # the distance solvers, shared by the layouts
         for mode in (LAYOUTS[:2] if layout == "auto" else (layout,)):
-            lay = _layout_6d(index, roi.faces, spacing, fov, depth_offset, spec, standoff, max_repair_rounds, mode)
+            lay = _layout_6d(index, roi.faces, spacing, fov, depth_offset, spec, standoff, max_repair_rounds, mode,
+                             regions)
             lay, tol = _prune_and_tolerance(lay, index.areas, spacing, spec)
             rep = coverage_report(index, roi.faces, lay.hits, np.zeros(0), failed=lay.failed)
             tried.append(((-round(rep.coverage, 3), len(lay.H)), lay, tol, mode))
@@ -227,14 +229,14 @@ def _group(keys: np.ndarray, values: np.ndarray, n: int) -> list:
 
 
 def _layout_6d(index, roi_faces, spacing, fov, depth_offset, spec, standoff, max_repair_rounds,
-               mode: str = "rings") -> _Layout:
+               mode: str = "rings", regions: list[Region] | None = None) -> _Layout:
     """Ring-seeded normal-aligned patches, then gap-filling patches until the ROI is seen or the
-    remaining faces are found uncoverable."""
+    remaining faces are found uncoverable (``regions``: the ROI's :func:`seeding_regions`, if prepared)."""
     mesh = index.mesh
     nf = len(mesh.faces)
     roi_mask = np.zeros(nf, bool)
     roi_mask[roi_faces] = True
-    seeds = ring_samples(mesh, roi_faces, spacing, fov, mode=mode)
+    seeds = ring_samples(mesh, roi_faces, spacing, fov, mode=mode, regions=regions)
     normals, H = patch_poses(index, seeds.points, seeds.faces, seeds.radial, fov, depth_offset, spec)
     lay = _Layout(seeds.points, normals, H, face_visibility(index, H, spec, roi_faces, standoff), [None] * len(H))
     hopeless = np.full(nf, -1, np.int8)  # reason code once a centred patch failed on the face

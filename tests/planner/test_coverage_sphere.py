@@ -197,3 +197,21 @@ def test_overlap_parameter_sets_the_spacing(sphere, cap):
     assert d[:, 1].max() <= 1.05 * spacing
     bound = ps.report.roi_area / spacing ** 2
     assert ps.report.coverage >= 0.99 and bound <= len(ps.patches) <= 1.25 * bound
+
+
+@pytest.mark.parametrize("mode", ["rings", "rows"])
+def test_prepared_regions_seed_exactly_as_fresh_ones(sphere, cap, mode):
+    """ring_samples on regions prepared once (the distance solvers both layouts share) seeds the same centres,
+    faces and directions, bit for bit, as ring_samples preparing its own; two parts, one too small for a solver."""
+    from planner.coverage.geodesic import ring_samples, seeding_regions
+
+    faces = np.concatenate([cap.faces, [int(np.argmin(sphere.triangles_center[:, 2]))]])  # + one face far below
+    regions = seeding_regions(sphere, faces, 0.008)
+    assert len(regions) == 2 and sum(r.solver is None for r in regions) == 1
+    for _ in range(2):  # the solvers are reused
+        shared = ring_samples(sphere, faces, 0.008, 0.010, mode=mode, regions=regions)
+        fresh = ring_samples(sphere, faces, 0.008, 0.010, mode=mode)
+        for a, b in ((shared.points, fresh.points), (shared.faces, fresh.faces), (shared.radial, fresh.radial),
+                     (shared.field, fresh.field)):
+            assert np.array_equal(a, b)
+    assert len(shared.points) > 20

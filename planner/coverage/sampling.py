@@ -27,6 +27,7 @@ from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
 import numpy as np
+from numba import njit
 from scipy.spatial import cKDTree
 
 from robots.scanhead import OctSpec
@@ -67,28 +68,38 @@ MIN_SEED_OVERLAP = 0.1
 TOLERANCE_STEP = float(np.deg2rad(0.5))
 
 
+@njit(cache=True)
+def _first_turn_out(xy: np.ndarray, cos: np.ndarray, sin: np.ndarray, hx: float, hy: float) -> int:  # pragma: no cover
+    """Index of the first turn (cos[i], sin[i] of +angle i; -angle i too) that moves a point of ``xy`` (k, 2) out of
+    [-hx, hx] x [-hy, hy], len(cos) when none does."""
+    for i in range(cos.shape[0]):
+        for sgn in (1.0, -1.0):
+            c, s_ = cos[i], sgn * sin[i]
+            for k in range(xy.shape[0]):
+                x, y = xy[k, 0], xy[k, 1]
+                if not (abs(x * c + y * s_) <= hx + 1e-12 and abs(-x * s_ + y * c) <= hy + 1e-12):
+                    return i
+    return cos.shape[0]
+
+
 def rotation_tolerance(xy_by_patch: list, half: tuple, step: float = TOLERANCE_STEP) -> np.ndarray:
     """Largest angle (rad) each patch may turn about its z axis (either way) keeping all its
     assigned points ``xy`` (k, 2) inside the footprint [-hx, hx] x [-hy, hy]; pi when any turn
     keeps them (a square turned by up to 45 deg either way covers every turn by symmetry)."""
-    hx, hy = half
+    hx, hy = float(half[0]), float(half[1])
     angles = np.arange(step, np.pi / 4 + step / 2, step)
+    cos, sin = np.cos(angles), np.sin(angles)  # sin(-a) = -sin(a) exactly
     out = np.zeros(len(xy_by_patch))
     square = abs(hx - hy) < 1e-12
     for i, xy in enumerate(xy_by_patch):
         if len(xy) == 0:
             out[i] = np.pi
             continue
-        ok = np.ones(len(angles), bool)
-        for sgn in (1.0, -1.0):
-            c, s = np.cos(sgn * angles), np.sin(sgn * angles)
-            xr = xy[:, :1] * c + xy[:, 1:] * s
-            yr = -xy[:, :1] * s + xy[:, 1:] * c
-            ok &= np.all((np.abs(xr) <= hx + 1e-12) & (np.abs(yr) <= hy + 1e-12), axis=0)
-        if ok.all():
+        first = _first_turn_out(np.ascontiguousarray(xy, float), cos, sin, hx, hy)
+        if first == len(angles):
             out[i] = np.pi if square else angles[-1]
         else:
-            out[i] = 0.0 if not ok[0] else angles[np.argmin(ok) - 1]
+            out[i] = 0.0 if first == 0 else angles[first - 1]
     return out
 
 
@@ -306,7 +317,9 @@ def _drop_redundant(hits, n_patches: int, areas: np.ndarray, min_owned: float) -
     owned = _owned_area(hits, n_patches, areas, keep)
     v = hits.code == VALID
     pv, fv = hits.patch[v], hits.face[v]
-    pair = np.unique(np.column_stack([pv, fv]), axis=0)
+    nf = np.int64(len(areas))
+    key = np.unique(pv.astype(np.int64) * nf + fv)  # the distinct (patch, face) pairs, in row order
+    pair = np.column_stack([key // nf, key % nf])
     count = np.bincount(pair[:, 1], minlength=len(areas))
     starts = np.searchsorted(pair[:, 0], np.arange(n_patches + 1))
     for p in np.argsort(owned, kind="stable"):

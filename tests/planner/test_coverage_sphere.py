@@ -215,3 +215,32 @@ def test_prepared_regions_seed_exactly_as_fresh_ones(sphere, cap, mode):
                      (shared.field, fresh.field)):
             assert np.array_equal(a, b)
     assert len(shared.points) > 20
+
+
+def test_rotation_tolerance_is_the_largest_turn_keeping_every_point():
+    """rotation_tolerance (compiled search) = the largest 0.5 deg step up to which every turn, either way, keeps all
+    points in the footprint (checked by rotating them), 0 when the first step fails, pi for a square footprint
+    any turn keeps; also on a rectangle."""
+    from planner.coverage.sampling import TOLERANCE_STEP, rotation_tolerance
+
+    rng = np.random.default_rng(6)
+    angles = np.arange(TOLERANCE_STEP, np.pi / 4 + TOLERANCE_STEP / 2, TOLERANCE_STEP)
+
+    def keeps(xy, a, hx, hy):
+        c, s = np.cos(a), np.sin(a)
+        return all(np.all(np.abs(xy @ np.array([[c, -s], [s, c]])) <= [hx + 1e-12, hy + 1e-12]) for s in (s, -s))
+
+    for half in ((0.005, 0.005), (0.005, 0.003)):
+        groups = [rng.uniform(-1, 1, (int(rng.integers(1, 40)), 2)) * np.array(half) * rng.uniform(0.3, 1.0)
+                  for _ in range(60)] + [np.zeros((0, 2)), np.array([half])]  # a corner: no turn keeps it
+        got = rotation_tolerance(groups, half)
+        for xy, g in zip(groups, got):
+            if len(xy) == 0:
+                assert g == np.pi
+                continue
+            ok = np.array([keeps(xy, a, *half) for a in angles])
+            first = int(np.argmin(ok)) if not ok.all() else len(angles)
+            expect = (np.pi if half[0] == half[1] else angles[-1]) if first == len(angles) else \
+                (0.0 if first == 0 else angles[first - 1])
+            assert g == pytest.approx(expect, abs=1e-12)
+        assert got[-1] == 0 and ((got > 0) & (got < np.pi)).any() and (half[0] != half[1] or (got == np.pi).any())

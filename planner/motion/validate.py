@@ -120,12 +120,15 @@ def _max_ratio(acc, lim, cur):  # pragma: no cover - compiled
 
 
 @njit(cache=True, error_model="numpy")
-def _dense_kernel(x, c0, c1, c2, t, lo, hi, v, a, Q, V, moving):  # pragma: no cover - compiled
+def _dense_kernel(x, c0, c1, c2, still, t, lo, hi, v, a, Q, V, moving):  # pragma: no cover - compiled
     """One pass over the sample times t: Q, V = positions and velocities (the trajectory's compiled evaluation
     bit for bit: same interval rule, same power sums), moving[m] = some |V[m, j]| > 1e-12; returns (samples
-    outside [lo, hi], the first of them or -1, max |V| / v, max |A| / a), NaN when a ratio is NaN."""
+    outside [lo, hi], the first of them or -1, max |V| / v, max |A| / a), NaN when a ratio is NaN. On a piece
+    with ``still[i]`` (all its velocity coefficients 0) the power sums are the constant term and zeros exactly:
+    they are written without evaluating."""
     n = x.shape[0] - 1
     dof = c0.shape[2]
+    k0 = c0.shape[0]
     acc = np.empty(dof)
     i = 0
     n_bad, first_bad = 0, -1
@@ -133,6 +136,21 @@ def _dense_kernel(x, c0, c1, c2, t, lo, hi, v, a, Q, V, moving):  # pragma: no c
     for m in range(t.shape[0]):
         tv = min(max(t[m], x[0]), x[n])
         i = interval_of(x, tv, i)
+        if still[i]:
+            out = False
+            for j in range(dof):
+                Q[m, j] = c0[k0 - 1, i, j]
+                V[m, j] = 0.0
+                if Q[m, j] < lo[j] or Q[m, j] > hi[j]:
+                    out = True
+            if out:
+                if n_bad == 0:
+                    first_bad = m
+                n_bad += 1
+            moving[m] = False
+            vr = max(vr, 0.0)
+            ar = max(ar, 0.0)
+            continue
         s = tv - x[i]
         _piece_value(c0, i, s, acc)
         out = False
@@ -167,8 +185,10 @@ def dense_samples(traj: JointTrajectory, t: np.ndarray, lo: np.ndarray, hi: np.n
     dof = traj.dof
     Q, V, moving = np.empty((t.size, dof)), np.empty((t.size, dof)), np.empty(t.size, bool)
     lo, hi, v, a = (np.ascontiguousarray(np.broadcast_to(np.asarray(y, float), (dof,))) for y in (lo, hi, v, a))
-    n_bad, first, vr, ar = _dense_kernel(traj.breakpoints, traj.order_coefficients(0), traj.order_coefficients(1),
-                                         traj.order_coefficients(2), t, lo, hi, v, a, Q, V, moving)
+    c1 = traj.order_coefficients(1)
+    still = np.all(c1 == 0, axis=(0, 2))
+    n_bad, first, vr, ar = _dense_kernel(traj.breakpoints, traj.order_coefficients(0), c1, traj.order_coefficients(2),
+                                         still, t, lo, hi, v, a, Q, V, moving)
     if n_bad == 0:
         bad = np.zeros(0, np.int64)
     elif n_bad == 1:

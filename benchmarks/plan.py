@@ -21,8 +21,8 @@ Baselines measured in the same run:
   repository, in a fresh interpreter after the same warm-up: time per planned patch, CPU and wall.
 * near tests (in ``--cap60``): the 60 deg cap plan's object broad phase and near-tissue tests, recorded and
   replayed on fresh distance cells (ours) and by a baseline (numpy bounding-sphere test, then the k-d tree at
-  every 16th position and the others bounded from it: the planner's former method), whole sequences
-  alternately, best of 3 each, the same answers;
+  every 16th position and the others bounded from it), whole sequences alternately, best of 3 each, the same
+  answers;
 * long mesh edges (``--tissue-before REV``): the demo's tissue phantom (120 x 100 mm, 98,640 faces, slivers up
   to 78 mm long on its underside and walls), its whole visible surface planned in 6D by ours and by the
   library at REV, in fresh interpreters: CPU by stage, the same plan or not.
@@ -196,8 +196,8 @@ def compare_tissue(rev: str) -> None:
 
 
 def stride_within(tree, P, limit, stride=16):
-    """Baseline near test (the planner's former one): the k-d tree queried at every ``stride``-th point, the others
-    bounded from it (the distance is 1-Lipschitz), the undecided rest queried."""
+    """Baseline near test: the k-d tree queried at every ``stride``-th point, the others bounded from it (the
+    distance is 1-Lipschitz), the undecided rest queried."""
     ref = np.arange(len(P)) // stride * stride
     d_ref = np.zeros(len(P))
     d_ref[::stride] = tree.query(P[::stride])[0]
@@ -213,8 +213,8 @@ def stride_within(tree, P, limit, stride=16):
 
 
 def stride_sphere_within(tree, P, limit, centre, bound):
-    """Baseline object broad phase and near-tissue test (the planner's former one): the bounding-sphere test in
-    numpy, then :func:`stride_within` on the positions inside the sphere."""
+    """Baseline object broad phase and near-tissue test: the bounding-sphere test in numpy, then
+    :func:`stride_within` on the positions inside the sphere."""
     P = np.asarray(P, float)
     lead = P.shape[:-1]
     P = P.reshape(-1, 3)

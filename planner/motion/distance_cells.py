@@ -11,8 +11,9 @@ computed (by the k-d tree, all missing cells of a call at once) the first time a
 to the nearest point is 1-Lipschitz, so for P in a cell with centre c, d(P) lies within |P - c| of d(c): P is
 within the limit when d(c) + |P - c| <= limit, beyond it when d(c) - |P - c| > limit. A point outside the grid is
 more than ``reach`` from every point of the set. Only the rest (within |P - c| of the limit, or outside the grid
-with a limit >= reach) are queried exactly; a position that is not finite is refused. The answers are those of the exact query, point for
-point (both sides of each test keep 1e-12 m of slack, as the exact comparison's rounding).
+with a limit >= reach) are queried exactly; a position that is not finite is refused. The answers are those of
+the exact query, point for point (both sides of each test keep 1e-12 m of slack, as the exact comparison's
+rounding).
 """
 from __future__ import annotations
 

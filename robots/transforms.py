@@ -47,7 +47,8 @@ def check_pose(H: ArrayLike, name: str = "H", error: type[Oct6dInputError] = Oct
     if np.any(np.abs(A[3] - _LAST_ROW) > _LAST_ROW_TOL):
         raise bad_input(error, f"{name}[3]", A[3].tolist(), "the last row of a pose must be [0, 0, 0, 1]")
     R = A[:3, :3]
-    err = np.abs(R.T @ R - np.eye(3)).max()
+    with np.errstate(over="ignore", invalid="ignore"):  # huge entries: err is inf, and the pose is refused
+        err = np.abs(R.T @ R - np.eye(3)).max()
     if err > ORTHONORMAL_TOL or np.linalg.det(R) < 0:
         raise bad_input(error, f"{name}[:3, :3]", R.round(6).tolist(),
                         f"the rotation block must be orthonormal with det +1 (|R^T R - I| = {err:.2e}); "

@@ -24,7 +24,9 @@ def test_pose_roundtrip_and_inverse(rng):
     (np.full((4, 4), np.nan), "NaN"),
     (np.diag([2.0, 1, 1, 1]), "orthonormal"),
     (np.diag([-1.0, 1, 1, 1]), "orthonormal"),
+    (np.diag([1e200, 1, 1, 1]), "orthonormal"),  # R^T R overflows: refused, without a numpy warning
 ])
+@pytest.mark.filterwarnings("error")
 def test_check_pose_rejects(bad, field):
     with pytest.raises(robots.Oct6dInputError, match=field):
         tf.check_pose(bad, "H_test")
